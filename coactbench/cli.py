@@ -1,0 +1,80 @@
+"""The `coactbench` command: a typer app that registers the command modules in commands/.
+
+Every command raises CoactError subclasses for the user's mistakes and device faults; here
+they become one line on stderr and the exit code of DESIGN 2 (no traceback unless --debug).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from rich.console import Console
+
+from .errors import CoactError
+
+app = typer.Typer(
+    name="coactbench",
+    help="Test bench and characterization suite for co-actuation haptic devices.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+_state = {"debug": False}
+
+
+@app.callback()
+def _main(debug: bool = typer.Option(False, "--debug", help="Show tracebacks of errors.")) -> None:
+    _state["debug"] = debug
+
+
+def _register() -> None:
+    from .commands import register_all
+
+    register_all(app)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit code."""
+    _register()
+    args = sys.argv[1:] if argv is None else argv
+    debug = "--debug" in args
+    try:
+        app(args=args, standalone_mode=False, prog_name="coactbench")
+    except CoactError as exc:
+        if debug:
+            raise
+        for line in str(exc).splitlines() or [exc.__class__.__name__]:
+            err_console.print(f"error: {line}", markup=False)
+        return _exit(exc.exit_code)
+    except KeyboardInterrupt:
+        err_console.print("interrupted", markup=False)
+        return _exit(130)
+    except SystemExit as exc:  # typer.Exit and click's own exits
+        return _exit(exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1))
+    except Exception as exc:  # click usage errors and anything unexpected
+        import click
+
+        if isinstance(exc, click.exceptions.Abort):
+            err_console.print("interrupted", markup=False)
+            return _exit(130)
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            return _exit(2 if isinstance(exc, click.UsageError) else exc.exit_code)
+        if debug:
+            raise
+        err_console.print(f"error: internal error: {exc.__class__.__name__}: {exc} (run with --debug for the traceback)",
+                          markup=False)
+        return _exit(1)
+    return _exit(0)
+
+
+def _exit(code: int) -> int:
+    if __name__ == "__main__" or sys.argv and sys.argv[0].endswith("coactbench"):
+        sys.exit(code)
+    return code
+
+
+if __name__ == "__main__":
+    main()

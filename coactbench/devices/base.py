@@ -1,0 +1,142 @@
+"""Device interfaces: small typing.Protocols that every backend (sim, serial) implements.
+
+The runner sees only these; it never asks which backend it has (DESIGN 4). The USM driver
+board reads both encoders (coact-usm/1), so its feedback carries the link angle too; the
+LinkEncoder of a backend may simply return the link angle of the board's latest feedback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+
+@dataclass(frozen=True)
+class DeviceIdentity:
+    """What a device says it is: recorded in the run's /rig."""
+
+    role: str  # "usm" | "force_sensor" | ...
+    model: str
+    serial: str
+    firmware: str
+
+
+@dataclass(frozen=True)
+class UsmFeedback:
+    """One reply of the USM board: device time, both encoder angles, and its status flags."""
+
+    t_s: float
+    usm_deg: float
+    link_deg: float
+    enabled: bool
+    watchdog_tripped: bool = False
+    slip: bool = False
+    encoder_fault: bool = False
+
+
+@runtime_checkable
+class Usm(Protocol):
+    """The ultrasonic motor and its position driver (which also reads the link encoder)."""
+
+    def identify(self) -> DeviceIdentity: ...
+
+    def enable(self) -> None: ...
+
+    def disable(self) -> None: ...
+
+    def zero(self) -> None: ...
+
+    def set_point(self, setpoint_deg: float) -> UsmFeedback:
+        """Send a position setpoint; returns the feedback read at that moment."""
+        ...
+
+    def poll(self) -> UsmFeedback:
+        """Read feedback without a new setpoint."""
+        ...
+
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class LinkEncoder(Protocol):
+    """The link's angle, in degrees, as last read."""
+
+    def read_deg(self) -> float: ...
+
+
+@runtime_checkable
+class ForceSensor(Protocol):
+    """A 3-axis force sensor at the link tip; forces in N in the sensor frame."""
+
+    def identify(self) -> DeviceIdentity: ...
+
+    def tare(self) -> None: ...
+
+    def start(self, sample_hz: float) -> None: ...
+
+    def read_n(self) -> tuple[float, float, float]:
+        """The latest (Fx, Fy, Fz) in N."""
+        ...
+
+    def stop(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """The run's time base: virtual (as fast as possible), paced, or the hardware's real time."""
+
+    def start(self) -> None: ...
+
+    def wait_until(self, t_s: float) -> float:
+        """Block until t_s after start; return how late (s, >= 0) the caller got there."""
+        ...
+
+    def now_s(self) -> float: ...
+
+
+@runtime_checkable
+class TruthSource(Protocol):
+    """Noise-free states of a simulated rig, sampled at each tick (recorded under /truth)."""
+
+    def truth_names(self) -> dict[str, str]:
+        """Channel name -> unit."""
+        ...
+
+    def truth_sample(self) -> tuple[float, ...]: ...
+
+
+@dataclass
+class LinkStats:
+    """Communication health of a serial link, counted by its driver."""
+
+    sent: int = 0
+    lost: int = 0
+    corrupted: int = 0
+    resynchronised: int = 0
+    gaps: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(vars(self))
+
+
+@dataclass
+class RigDevices:
+    """Everything the runner drives: one implementation per backend behind the same interfaces."""
+
+    device: str  # "sim" | "serial": recorded, never branched on by the runner
+    usm: Usm
+    link_encoder: LinkEncoder
+    force_sensor: ForceSensor
+    clock: Clock
+    truth: TruthSource | None = None
+    identities: list[DeviceIdentity] = field(default_factory=list)
+    link_stats: dict[str, LinkStats] = field(default_factory=dict)
+
+    def close(self) -> None:
+        for closer in (self.force_sensor.close, self.usm.close):
+            try:
+                closer()
+            except Exception:  # closing is best effort: the run file must still be closed after
+                pass

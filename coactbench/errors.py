@@ -1,0 +1,35 @@
+"""Exceptions that the CLI turns into one-line messages and exit codes (DESIGN 2)."""
+
+from __future__ import annotations
+
+
+class CoactError(Exception):
+    """Base of every error meant for the user; the message is one sentence."""
+
+    exit_code = 1
+
+
+class InputError(CoactError):
+    """Bad input: usage, an invalid protocol or rig, an unreadable data file (exit 2)."""
+
+    exit_code = 2
+
+
+class InputErrors(InputError):
+    """Several input problems found at once; each is a `file:line: field: what` line."""
+
+    def __init__(self, problems: list[str]):
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+class DeviceError(CoactError):
+    """A device fault or runtime failure (exit 1)."""
+
+    exit_code = 1
+
+
+class LimitFailed(CoactError):
+    """A result failed its limit (exit 3)."""
+
+    exit_code = 3
