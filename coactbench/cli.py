@@ -71,10 +71,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _exit(code: int) -> int:
-    if __name__ == "__main__" or sys.argv and sys.argv[0].endswith("coactbench"):
-        sys.exit(code)
     return code
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
