@@ -38,40 +38,29 @@ def _register() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     _register()
-    args = sys.argv[1:] if argv is None else argv
+    args = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in args
     try:
-        app(args=args, standalone_mode=False, prog_name="coactbench")
+        # standalone mode: click itself reports usage errors (exit 2) and --help
+        app(args=args, standalone_mode=True, prog_name="coactbench")
     except CoactError as exc:
         if debug:
             raise
         for line in str(exc).splitlines() or [exc.__class__.__name__]:
             err_console.print(f"error: {line}", markup=False)
-        return _exit(exc.exit_code)
+        return exc.exit_code
     except KeyboardInterrupt:
         err_console.print("interrupted", markup=False)
-        return _exit(130)
-    except SystemExit as exc:  # typer.Exit and click's own exits
-        return _exit(exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1))
-    except Exception as exc:  # click usage errors and anything unexpected
-        import click
-
-        if isinstance(exc, click.exceptions.Abort):
-            err_console.print("interrupted", markup=False)
-            return _exit(130)
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            return _exit(2 if isinstance(exc, click.UsageError) else exc.exit_code)
+        return 130
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except Exception as exc:
         if debug:
             raise
         err_console.print(f"error: internal error: {exc.__class__.__name__}: {exc} (run with --debug for the traceback)",
                           markup=False)
-        return _exit(1)
-    return _exit(0)
-
-
-def _exit(code: int) -> int:
-    return code
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

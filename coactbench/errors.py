@@ -33,3 +33,9 @@ class LimitFailed(CoactError):
     """A result failed its limit (exit 3)."""
 
     exit_code = 3
+
+
+class Interrupted(CoactError):
+    """The user interrupted (Ctrl-C) after the run was closed safely (exit 130)."""
+
+    exit_code = 130
