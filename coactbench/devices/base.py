@@ -133,6 +133,9 @@ class RigDevices:
     truth: TruthSource | None = None
     identities: list[DeviceIdentity] = field(default_factory=list)
     link_stats: dict[str, LinkStats] = field(default_factory=dict)
+    # the highest sample rate the links can carry (None: no limit), and why, in numbers
+    max_sample_hz: float | None = None
+    max_sample_hz_reason: str = ""
 
     def close(self) -> None:
         for closer in (self.force_sensor.close, self.usm.close):

@@ -1,0 +1,101 @@
+"""`coactbench run`: run a protocol on the simulated or the serial rig and record it."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..errors import InputError
+from ..protocol import load_protocol
+from ..rig import load_rig
+from ..runner import EffectiveSafety, run_protocol
+from ..storage import run_file_name
+
+console = Console(highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)
+
+
+def run(
+    protocol_file: Path = typer.Argument(..., metavar="PROTOCOL.yaml", help="The protocol to run."),
+    rig_file: Path | None = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig file (default: the built-in paper rig)."),
+    device: str = typer.Option("sim", "--device", help="sim (the simulated rig) or serial (the real rig)."),
+    out_dir: Path = typer.Option(Path("runs"), "--out", metavar="DIR", help="Folder for the run file."),
+    out_file: Path | None = typer.Option(None, "-o", metavar="FILE.h5", help="Exact run file to write."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of the simulated rig (default: the rig's)."),
+    realtime: bool = typer.Option(False, "--realtime", help="Pace the simulation at wall-clock speed."),
+    operator: str = typer.Option("", "--operator", metavar="NAME", help="Who runs it (recorded)."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Validate and print the plan; touch no device."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Run PROTOCOL.yaml and write runs/<UTC>_<name>.h5 (its path is printed)."""
+    if device not in ("sim", "serial"):
+        raise InputError(f"--device: {device!r} is not a device; use sim or serial")
+    rig = load_rig(rig_file)
+    loaded = load_protocol(protocol_file, rig.config)
+    err = Console(stderr=True, highlight=False)
+    for warning in loaded.warnings:
+        err.print(f"warning: {warning}", markup=False)
+    p = loaded.model
+    seed = rig.config.sim.seed if seed is None else seed
+    if dry_run:
+        _print_plan(loaded, rig)
+        return
+    path = out_file if out_file is not None else out_dir / run_file_name(p.name, datetime.now(timezone.utc))
+    if path.exists():
+        raise InputError(f"{path}: the run file already exists; run files are never overwritten")
+    devices = _open_devices(device, rig, p, seed, realtime)
+    show_progress = not quiet and console.is_terminal
+    if show_progress:
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[sim]}"),
+                      TimeElapsedColumn(), TextColumn("{task.fields[live]}"), console=console, transient=True) as bar:
+            task = bar.add_task(p.name, total=p.duration_s, sim="", live="")
+
+            def progress(t_s: float, link_deg: float, force_n: float) -> None:
+                bar.update(task, completed=t_s, sim=f"{t_s:6.2f}/{p.duration_s:.2f} s",
+                           live=f"link {link_deg:+7.3f} deg  force {force_n:+6.2f} N")
+
+            result = run_protocol(loaded, rig, devices, path, seed=seed, operator=operator, progress=progress)
+    else:
+        result = run_protocol(loaded, rig, devices, path, seed=seed, operator=operator)
+    if result.status != "complete":
+        console.print(f"{result.path}", markup=False)
+        from ..errors import DeviceError
+
+        raise DeviceError(f"run {result.status}: {result.reason}; samples kept in {result.path}")
+    if result.reason and not quiet:
+        Console(stderr=True, highlight=False).print(f"note: {result.reason}", markup=False)
+    console.print(f"{result.path}", markup=False)
+
+
+def _open_devices(device: str, rig, protocol_model, seed: int, realtime: bool):
+    if device == "sim":
+        from ..devices.sim.devices import build_sim_rig
+
+        return build_sim_rig(rig.config, protocol_model, seed, realtime=realtime)
+    from ..devices.serial import open_serial_rig
+
+    return open_serial_rig(rig.config)
+
+
+def _print_plan(loaded, rig) -> None:
+    from rich.table import Table
+
+    p = loaded.model
+    safety = EffectiveSafety.of(rig, p)
+    table = Table(title=f"plan: {p.name} ({p.kind})", show_header=False)
+    table.add_row("duration", f"{p.duration_s:.3f} s ({int(round(p.duration_s * p.sample_hz))} samples)")
+    table.add_row("rates", f"commands {p.command_hz:g} Hz, samples {p.sample_hz:g} Hz")
+    table.add_row("rig", rig.config.rig_id)
+    for key, value in vars(safety).items():
+        table.add_row(f"safety {key}", f"{value:g}")
+    for name, limit in p.limits.items():
+        table.add_row(f"limit {name}", ", ".join(f"{k} {v:g}" for k, v in limit.model_dump().items() if v is not None))
+    console.print(table)
+    console.print("dry run: no device was touched and no file was written")

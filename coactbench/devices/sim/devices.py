@@ -1,0 +1,154 @@
+"""Simulated devices over one World, behind the same Protocols as the serial devices.
+
+The clock drives the physics: waiting until a tick advances the world to it, either as
+fast as possible (VirtualClock) or paced at wall-clock speed (PacedClock, `--realtime`).
+"""
+
+from __future__ import annotations
+
+import time
+
+from ...rig import RigConfig
+from ..base import DeviceIdentity, RigDevices, UsmFeedback
+from .hand import make_hand
+from .world import World
+
+
+class SimUsm:
+    def __init__(self, world: World):
+        self.world = world
+
+    def identify(self) -> DeviceIdentity:
+        return DeviceIdentity("usm", "coact-usm-sim", "SIM-0001", "sim-1")
+
+    def enable(self) -> None:
+        self.world.set_enabled(True)
+
+    def disable(self) -> None:
+        self.world.set_enabled(False)
+
+    def zero(self) -> None:
+        self.world.zero()
+
+    def _feedback(self) -> UsmFeedback:
+        w = self.world
+        return UsmFeedback(w.t_s, w.usm_deg(), w.link_deg(), w.enabled, False, w.take_slip(), False)
+
+    def set_point(self, setpoint_deg: float) -> UsmFeedback:
+        self.world.set_setpoint(setpoint_deg)
+        return self._feedback()
+
+    def poll(self) -> UsmFeedback:
+        return self._feedback()
+
+    def close(self) -> None:
+        self.world.set_enabled(False)
+
+
+class SimLinkEncoder:
+    def __init__(self, world: World):
+        self.world = world
+
+    def read_deg(self) -> float:
+        return self.world.link_deg()
+
+
+class SimForceSensor:
+    def __init__(self, world: World):
+        self.world = world
+        self.tare_n = (0.0, 0.0, 0.0)
+
+    def identify(self) -> DeviceIdentity:
+        return DeviceIdentity("force_sensor", "SRI M3701 (sim)", "SIM-0002", "sim-1")
+
+    def tare(self) -> None:
+        self.tare_n = self.world.force_n()
+
+    def start(self, sample_hz: float) -> None:
+        pass
+
+    def read_n(self) -> tuple[float, float, float]:
+        f = self.world.force_n()
+        t = self.tare_n
+        return (f[0] - t[0], f[1] - t[1], f[2] - t[2])
+
+    def stop(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class VirtualClock:
+    """Simulated time, as fast as the physics can go; never late."""
+
+    def __init__(self, world: World):
+        self.world = world
+
+    def start(self) -> None:
+        pass
+
+    def wait_until(self, t_s: float) -> float:
+        self.world.advance_to(t_s)
+        return 0.0
+
+    def now_s(self) -> float:
+        return self.world.t_s
+
+
+class PacedClock:
+    """Simulated time paced at wall-clock speed; lateness is measured against the wall clock."""
+
+    def __init__(self, world: World | None = None):
+        self.world = world
+        self.t0 = time.perf_counter()
+
+    def start(self) -> None:
+        self.t0 = time.perf_counter()
+
+    def wait_until(self, t_s: float) -> float:
+        deadline = self.t0 + t_s
+        now = time.perf_counter()
+        if now < deadline:
+            time.sleep(deadline - now)
+            now = time.perf_counter()
+        if self.world is not None:
+            self.world.advance_to(t_s)
+        return max(0.0, now - deadline)
+
+    def now_s(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+class SimTruth:
+    def __init__(self, world: World):
+        self.world = world
+
+    def truth_names(self) -> dict[str, str]:
+        return dict(World.TRUTH)
+
+    def truth_sample(self) -> tuple[float, ...]:
+        return self.world.truth()
+
+
+def build_world(rig: RigConfig, protocol_model, seed: int) -> World:
+    r = rig.geometry.link_radius_m
+    k_hand_rot = rig.sim.hand_stiffness_n_per_mm * 1000.0 * r * r
+    hand = make_hand(protocol_model, k_hand_rot, r, seed)
+    return World(rig, hand, seed)
+
+
+def build_sim_rig(rig: RigConfig, protocol_model, seed: int, realtime: bool = False) -> RigDevices:
+    """The simulated rig for one run: devices, clock and truth over a fresh world."""
+    world = build_world(rig, protocol_model, seed)
+    usm, force = SimUsm(world), SimForceSensor(world)
+    clock = PacedClock(world) if realtime else VirtualClock(world)
+    return RigDevices(
+        device="sim",
+        usm=usm,
+        link_encoder=SimLinkEncoder(world),
+        force_sensor=force,
+        clock=clock,
+        truth=SimTruth(world),
+        identities=[usm.identify(), force.identify()],
+    )
