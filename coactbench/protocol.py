@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationInfo, field_validator, model_validator
 
 from .errors import InputErrors
 from .rig import RigConfig
-from .yamlio import LoadedYaml, load_model, parse_yaml_text, read_yaml_file
+from .yamlio import LoadedYaml, _dotted, load_model, parse_yaml_text, read_yaml_file
 
 KINDS = ("step", "mls", "free_space", "clearance_sweep", "virtual_wall")
 
@@ -34,12 +34,18 @@ class Limit(_Strict):
     max: float | None = None
     marginal: float | None = Field(None, ge=0)
 
+    @field_validator("max")
+    @classmethod
+    def _ordered(cls, value: float | None, info: ValidationInfo) -> float | None:
+        low = info.data.get("min")
+        if value is not None and low is not None and low > value:
+            raise ValueError(f"{value:g} is below min ({low:g})")
+        return value
+
     @model_validator(mode="after")
     def _some_bound(self) -> "Limit":
         if self.min is None and self.max is None:
             raise ValueError("a limit needs min, max or both")
-        if self.min is not None and self.max is not None and self.min > self.max:
-            raise ValueError(f"min {self.min} is above max {self.max}")
         return self
 
 
@@ -78,20 +84,23 @@ class _Common(_Strict):
     name: str = Field(pattern=r"^[a-z0-9_-]+$", max_length=64)
     description: str = ""
     command_hz: float = Field(100.0, gt=0, le=10000)
-    sample_hz: float = Field(1000.0, gt=0, le=20000)
+    sample_hz: float = Field(1000.0, gt=0, le=20000, validate_default=True)
     settle_s: float = Field(0.2, ge=0, le=60)
     limits: dict[str, Limit] = {}
     safety: SafetyOverride = SafetyOverride()
     controller: ControllerConfig = ControllerConfig()
 
-    @model_validator(mode="after")
-    def _rates(self):
-        ratio = self.sample_hz / self.command_hz
+    # a field validator (not a model one) so that the problem is reported at sample_hz's line
+    @field_validator("sample_hz")
+    @classmethod
+    def _rates(cls, sample_hz: float, info: ValidationInfo) -> float:
+        command_hz = info.data.get("command_hz")
+        if command_hz is None:  # command_hz itself is invalid and reported
+            return sample_hz
+        ratio = sample_hz / command_hz
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-            raise ValueError(
-                f"sample_hz ({self.sample_hz:g}) must be a whole multiple of command_hz ({self.command_hz:g})"
-            )
-        return self
+            raise ValueError(f"{sample_hz:g} Hz must be a whole multiple of command_hz ({command_hz:g} Hz)")
+        return sample_hz
 
     @property
     def samples_per_command(self) -> int:
@@ -161,11 +170,13 @@ class AmplitudeRange(_Strict):
     stop: float = Field(gt=0)
     step: float = Field(gt=0)
 
-    @model_validator(mode="after")
-    def _order(self) -> "AmplitudeRange":
-        if self.stop < self.start:
-            raise ValueError(f"stop ({self.stop}) is below start ({self.start})")
-        return self
+    @field_validator("stop")
+    @classmethod
+    def _order(cls, stop: float, info: ValidationInfo) -> float:
+        start = info.data.get("start")
+        if start is not None and stop < start:
+            raise ValueError(f"{stop:g} is below start ({start:g})")
+        return stop
 
     def values(self) -> list[float]:
         n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
@@ -175,7 +186,12 @@ class AmplitudeRange(_Strict):
 class ClearanceSweepProtocol(_Common):
     kind: Literal["clearance_sweep"]
     operator: Operator = Operator()
-    amplitudes_deg: list[Annotated[float, Field(gt=0)]] | AmplitudeRange
+    # a list, or a {start, stop, step} mapping; the discriminator picks by shape so that only the
+    # member the user wrote reports its problems (the tags are dropped from the field names)
+    amplitudes_deg: Annotated[
+        Union[Annotated[list[Annotated[float, Field(gt=0)]], Tag("list")], Annotated[AmplitudeRange, Tag("dict")]],
+        Discriminator(lambda v: "dict" if isinstance(v, (dict, AmplitudeRange)) else "list"),
+    ]
     frequency_hz: float = Field(gt=0, le=20)
     cycles_per_amplitude: int = Field(2, ge=1, le=100)
     stop_on_contact: bool = True
@@ -193,15 +209,18 @@ class ClearanceSweepProtocol(_Common):
 class VirtualWallProtocol(_Common):
     kind: Literal["virtual_wall"]
     operator: WallOperator = WallOperator()
+    side: Literal["positive", "negative"] = "positive"  # before wall_deg: its validator reads it
     wall_deg: float
-    side: Literal["positive", "negative"] = "positive"
     virtual_stiffness_n_per_mm: float | None = Field(None, gt=0)
 
-    @model_validator(mode="after")
-    def _side(self) -> "VirtualWallProtocol":
-        if (self.side == "positive") != (self.wall_deg > 0):
-            raise ValueError(f"a wall on the {self.side} side needs wall_deg of that sign, got {self.wall_deg:g}")
-        return self
+    @field_validator("wall_deg")
+    @classmethod
+    def _side(cls, wall_deg: float, info: ValidationInfo) -> float:
+        side = info.data.get("side")
+        if side is not None and (side == "positive") != (wall_deg > 0):
+            raise ValueError(f"{wall_deg:g} deg is not on the {side} side (side: {side}); "
+                             f"give wall_deg that sign or change side")
+        return wall_deg
 
     @property
     def sign(self) -> float:
@@ -255,7 +274,9 @@ def _validate(doc: LoadedYaml):
         return load_model(_Document, wrapped).protocol
     except InputErrors as exc:
         # the wrapper key is ours, not the user's: strip it from the field names
-        raise InputErrors([p.replace(": protocol.", ": ", 1).replace(": protocol:", ": (document):", 1)
+        # (a problem of the whole document is located at the kind's model: `protocol.<kind>`)
+        raise InputErrors([p.replace(f": protocol.{kind}: ", ": (document): ", 1)
+                           .replace(": protocol.", ": ", 1).replace(": protocol:", ": (document):", 1)
                            for p in exc.problems]) from None
 
 
@@ -265,7 +286,7 @@ def physics_problems(model, rig: RigConfig, doc: LoadedYaml) -> tuple[list[str],
     warnings: list[str] = []
 
     def at(path: tuple, text: str) -> str:
-        return f"{doc.source}:{doc.line_of(path)}: {'.'.join(map(str, path))}: {text}"
+        return f"{doc.source}:{doc.line_of(path)}: {_dotted(path)}: {text}"
 
     if model.command_hz > rig.usm.command_hz_max:
         errors.append(at(("command_hz",), f"{model.command_hz:g} Hz exceeds the driver's maximum of {rig.usm.command_hz_max:g} Hz"))

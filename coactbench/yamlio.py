@@ -40,6 +40,13 @@ def _index(node: yaml.Node, path: tuple, lines: dict[tuple, int], problems: list
         seen: set = set()
         for key_node, value_node in node.value:
             key = key_node.value
+            if not (isinstance(key_node, yaml.ScalarNode) and key_node.tag == "tag:yaml.org,2002:str"):
+                # e.g. `on:` (YAML 1.1 reads it as true) or `1:`; the schema only has names
+                shown = repr(key) if isinstance(key, str) else "a collection"
+                read_as = _TAG_NAMES.get(key_node.tag, "something other than text")
+                problems.append(f"{source}:{key_node.start_mark.line + 1}: {_dotted(path)}: "
+                                f"key {shown} reads as {read_as}, not a name; quote it or fix it")
+                continue
             if key in seen:
                 problems.append(f"{source}:{key_node.start_mark.line + 1}: {_dotted(path + (key,))}: duplicate key")
             seen.add(key)
@@ -49,6 +56,12 @@ def _index(node: yaml.Node, path: tuple, lines: dict[tuple, int], problems: list
         for i, item in enumerate(node.value):
             lines[path + (i,)] = item.start_mark.line + 1
             _index(item, path + (i,), lines, problems, source)
+
+
+_TAG_NAMES = {
+    "tag:yaml.org,2002:bool": "a boolean", "tag:yaml.org,2002:int": "a number", "tag:yaml.org,2002:float": "a number",
+    "tag:yaml.org,2002:null": "null", "tag:yaml.org,2002:seq": "a list", "tag:yaml.org,2002:map": "a mapping",
+}
 
 
 def _dotted(path: tuple) -> str:
@@ -64,10 +77,7 @@ def parse_yaml_text(text: str, source: str) -> LoadedYaml:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)
     except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        line = mark.line + 1 if mark else 1
-        what = (exc.problem or exc.context or "invalid YAML").strip()
-        raise InputErrors([f"{source}:{line}: (document): invalid YAML: {what}"]) from None
+        raise InputErrors([f"{source}:{_yaml_error_line(exc)}: (document): invalid YAML: {_yaml_error_text(exc)}"]) from None
     except yaml.YAMLError as exc:
         raise InputErrors([f"{source}:1: (document): invalid YAML: {exc}"]) from None
     lines: dict[tuple, int] = {}
@@ -76,9 +86,75 @@ def parse_yaml_text(text: str, source: str) -> LoadedYaml:
         _index(node, (), lines, problems, source)
     if problems:
         raise InputErrors(problems)
+    if data is None:
+        raise InputErrors([f"{source}:1: (document): the file is empty; expected a mapping of keys"])
     if not isinstance(data, dict):
-        raise InputErrors([f"{source}:1: (document): expected a mapping of keys, got {type(data).__name__}"])
+        raise InputErrors([f"{source}:{lines.get((), 1)}: (document): expected a mapping of keys, got {_what(data)}"])
     return LoadedYaml(source=source, text=text, data=data, lines=lines)
+
+
+def _yaml_error_line(exc: yaml.MarkedYAMLError) -> int:
+    mark = exc.problem_mark or exc.context_mark
+    return mark.line + 1 if mark else 1
+
+
+def _yaml_error_text(exc: yaml.MarkedYAMLError) -> str:
+    """One line: the parser's complaint, plus where the construct it was parsing started."""
+    what = " ".join((exc.problem or exc.context or "invalid YAML").split())
+    if "'\\t'" in what:
+        return "a tab character; YAML indents with spaces only"
+    if exc.problem == "but found another document":
+        return "a second document (---); the file must hold exactly one"
+    ctx, mark = exc.context, exc.context_mark
+    if exc.problem and ctx and mark is not None and (exc.problem_mark is None or mark.line != exc.problem_mark.line):
+        what += f" ({' '.join(ctx.split())} that starts on line {mark.line + 1})"
+    return what
+
+
+def _what(value: Any) -> str:
+    """A value as the user wrote it in YAML, or its kind for a collection."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    if isinstance(value, str):
+        return repr(value)
+    return str(value)
+
+
+# pydantic error types after which the offending value is worth showing
+_SHOW_INPUT = {
+    "greater_than", "greater_than_equal", "less_than", "less_than_equal", "literal_error", "string_pattern_mismatch",
+    "float_type", "float_parsing", "int_type", "int_parsing", "int_from_float", "bool_type", "bool_parsing",
+    "string_type", "list_type", "tuple_type", "finite_number", "string_too_long", "string_too_short",
+}
+
+
+def _message(err: dict) -> str:
+    kind = err["type"]
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "missing":
+        return "required key is missing"
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        return f"expected a mapping of keys, got {_what(err.get('input'))}"
+    msg = _PLAIN.get(kind) or err["msg"].removeprefix("Value error, ").replace("Input should be", "must be", 1).replace("String should match pattern", "must match the pattern", 1)
+    if kind in _SHOW_INPUT:
+        msg += f", got {_what(err.get('input'))}"
+    return msg
+
+
+# pydantic messages that read better plainly (the value is appended)
+_PLAIN = {
+    "float_type": "must be a number", "float_parsing": "must be a number",
+    "int_type": "must be a whole number", "int_parsing": "must be a whole number",
+    "int_from_float": "must be a whole number", "bool_type": "must be true or false",
+    "bool_parsing": "must be true or false", "string_type": "must be text",
+}
 
 
 def read_yaml_file(path: Path | str) -> LoadedYaml:
@@ -101,12 +177,10 @@ def validation_problems(exc: ValidationError, doc: LoadedYaml) -> list[str]:
         # parts that are not keys of the document so the field reads as the user wrote it.
         loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
         loc = _strip_union_tags(loc, doc)
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        elif err["type"] == "missing":
-            msg = "required key is missing"
-        msg = msg.removeprefix("Value error, ")
+        msg = _message(err)
+        if err["type"] != "missing" and loc and loc not in doc.lines and loc[:-1] in doc.lines:
+            # a validator ran on a default: say so, the line is only that of the enclosing mapping
+            msg += f" ({loc[-1]} is not in the file: that value is its default)"
         problems.append(f"{doc.source}:{doc.line_of(loc)}: {_dotted(loc)}: {msg}")
     return problems
 
