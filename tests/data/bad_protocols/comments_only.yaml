@@ -1,0 +1,2 @@
+# bad: only comments, no keys
+# kind: step

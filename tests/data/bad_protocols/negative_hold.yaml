@@ -1,0 +1,5 @@
+# bad: a negative hold time
+kind: step
+name: step-bad
+amplitudes_deg: [0.5, 1]
+hold_s: -0.3

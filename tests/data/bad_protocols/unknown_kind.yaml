@@ -1,0 +1,3 @@
+# bad: there is no kind "sine"
+name: sine-bad
+kind: sine

@@ -1,0 +1,5 @@
+# bad: an unclosed flow list
+kind: step
+name: step-bad
+amplitudes_deg: [0.5, 1, 2
+hold_s: 0.3
