@@ -5,7 +5,7 @@ description: MLS of +/-2.2 deg, shift period 20 ms, N = 15 (the paper's choice),
 command_hz: 100
 sample_hz: 1000
 operator:
-  instructions: Keep your hand off the link; the constraint moves on its own.
+  instructions: Take the link off (or hold it well clear of the constraint); the constraint moves on its own.
 amplitude_deg: 2.2           # +/-100 encoder pulses
 shift_period_s: 0.02         # 50 Hz shift frequency; 1/(3*0.02) = 16.7 Hz, below the cut-off (Eq. 1 warns)
 bits: 4                      # N = 2^4 - 1 = 15

@@ -5,7 +5,7 @@ description: Steps of 0.5, 1, 2, 4 and 8 deg commanded to the USM driver, each h
 command_hz: 100
 sample_hz: 1000              # the step plots resolve 1 ms
 operator:
-  instructions: Keep your hand off the link; the constraint moves on its own.
+  instructions: Take the link off (or hold it well clear of the constraint); the constraint moves on its own.
 amplitudes_deg: [0.5, 1, 2, 4, 8]
 hold_s: 0.3
 return_to_zero: true

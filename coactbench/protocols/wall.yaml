@@ -6,7 +6,7 @@ command_hz: 100
 sample_hz: 1000
 operator:
   instructions: Move the link slowly into the wall, then press harder until it gives.
-  approach_speed_deg_s: 5
+  approach_speed_deg_s: 2
   force_ramp_n_per_s: 2
   max_force_n: 6
   hold_s: 0.5

@@ -31,9 +31,10 @@ class HandTarget:
 
 
 class Hand:
-    """Base script: hands off the link."""
+    """Base script for the excitation kinds (step, mls): the link is taken off, or held clear of
+    the constraint, so the constraint moves on its own and never strikes it."""
 
-    holding = False
+    link_attached = False
 
     def target(self, t_s: float, link_rad: float, contact: bool) -> HandTarget | None:
         return None
@@ -42,7 +43,7 @@ class Hand:
 class RandomMotionHand(Hand):
     """Band-limited random motion: a few sinusoids below max_freq_hz, faded in, scaled to amplitude."""
 
-    holding = True
+    link_attached = True
 
     def __init__(self, protocol: FreeSpaceProtocol, seed: int):
         op = protocol.operator
@@ -51,6 +52,7 @@ class RandomMotionHand(Hand):
         self.freqs_hz = rng.uniform(0.25 * op.max_freq_hz, op.max_freq_hz, n)
         self.phases = rng.uniform(0, 2 * math.pi, n)
         weights = rng.uniform(0.5, 1.0, n)
+        self._w = (2 * math.pi * self.freqs_hz).tolist()
         self.start_s = protocol.settle_s
         self.fade_s = min(2.0, protocol.duration_s / 4)
         self.end_s = protocol.settle_s + protocol.duration_s
@@ -63,6 +65,7 @@ class RandomMotionHand(Hand):
         limit = math.radians(op.max_speed_rpm * 6.0)
         if speed.max() > limit:
             self.weights = self.weights * (limit / speed.max())
+        self._phases, self._weights = self.phases.tolist(), self.weights.tolist()
 
     def _raw(self, t, weights, _):
         w = 2 * math.pi * self.freqs_hz
@@ -77,9 +80,9 @@ class RandomMotionHand(Hand):
 
     def target(self, t_s, link_rad, contact):
         tau = min(max(t_s - self.start_s, 0.0), self.end_s - self.start_s)
-        w = 2 * math.pi * self.freqs_hz
         pos = vel = 0.0
-        for wi, ph, a in zip(w, self.phases, self.weights):
+        # plain floats: this runs at every sample tick
+        for wi, ph, a in zip(self._w, self._phases, self._weights):
             pos += a * (math.sin(wi * tau + ph) - math.sin(ph))
             vel += a * wi * math.cos(wi * tau + ph)
         fade = min(tau / self.fade_s, 1.0)
@@ -93,7 +96,7 @@ class RandomMotionHand(Hand):
 class SweepHand(Hand):
     """Growing sinusoids: cycles_per_amplitude cycles at each amplitude, at frequency_hz."""
 
-    holding = True
+    link_attached = True
 
     def __init__(self, protocol: ClearanceSweepProtocol):
         self.amplitudes_rad = [math.radians(a) for a in protocol.amplitude_list_deg]
@@ -116,7 +119,7 @@ class SweepHand(Hand):
 class WallHand(Hand):
     """Approach the wall at a steady speed; on contact, press with a force ramp; hold; let go."""
 
-    holding = True
+    link_attached = True
 
     def __init__(self, protocol: VirtualWallProtocol, hand_stiffness_n_m_per_rad: float, radius_m: float):
         op = protocol.operator

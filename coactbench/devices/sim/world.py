@@ -1,8 +1,8 @@
-"""The simulated rig's physics (DESIGN 5), stepped at `sim.physics_hz` under the sample ticks.
+"""The simulated rig's physics (DESIGN 5), at `sim.physics_hz` under the sample ticks.
 
-- USM + driver: the rig's T(s), exact ZOH discretisation at the physics step, its delay as a
-  whole number of physics steps (rounded: at 10 kHz the delay is exact to 50 us), fed the
-  latest setpoint; the constraint angle is its output plus any slip.
+- USM + driver: the rig's T(s), exact ZOH discretisation, its delay as a whole number of
+  physics steps (rounded: at 10 kHz the delay is exact to 50 us), fed the latest setpoint;
+  the constraint angle is its output plus any slip.
 - Holding torque: when the contact torque exceeds it, the constraint is back-driven (slips)
   so the torque stays at the holding torque. Disabled, the USM is self-locking.
 - Link: J*dw/dt = tau_hand + tau_contact - tau_friction; Coulomb friction is applied
@@ -12,8 +12,12 @@
 - Sensors: quantised encoders; the force sensor (hand-link force at the tip on the rig's
   axis) with white noise, a 0.5 % FS bow and saturation at its range.
 
-Everything is in SI inside (rad, rad/s, N*m); the plant works in degrees as the driver does.
-The hot loop uses plain floats: at 10 kHz, numpy scalars would cost more than the physics.
+Speed: between sample ticks most of the time nothing is discontinuous (no contact within
+reach, the link sliding one way, the delayed setpoint constant). Then the whole tick is one
+exact step of the linear dynamics (matrix exponentials computed once), which is the limit
+of infinitely fine stepping. Otherwise the tick is stepped at physics_hz. Everything is in SI
+(rad, rad/s, N*m) except the plant, which works in degrees as the driver does. The hot loop
+uses plain floats: numpy scalars would cost more than the physics.
 """
 
 from __future__ import annotations
@@ -28,6 +32,15 @@ from ...rig import RigConfig
 from .hand import Hand
 
 DEG = math.pi / 180.0
+
+
+def _zoh(a: np.ndarray, b: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation over t of x' = a x + b u with u held."""
+    n = a.shape[0]
+    big = np.zeros((n + 1, n + 1))
+    big[:n, :n], big[:n, n:] = a * t, b.reshape(n, 1) * t
+    e = linalg.expm(big)
+    return e[:n, :n], e[:n, n]
 
 
 class World:
@@ -59,20 +72,17 @@ class World:
         self.force_bow_n = fs.nonlinearity_percent_fs / 100.0 * fs.range_n
         self.force_noise_n = sim.force_noise_n
 
-        # USM + driver plant, state space in degrees
+        # USM + driver plant, state space in degrees; Phi^k and Gamma_k cached per step count
         a, b, c, d = signal.tf2ss(sim.plant.num, sim.plant.den)
-        n = a.shape[0]
-        big = np.zeros((n + 1, n + 1))
-        big[:n, :n], big[:n, n:] = a * self.dt, b * self.dt
-        e = linalg.expm(big)
-        self.phi = [list(map(float, row)) for row in e[:n, :n]]
-        self.gamma = [float(v) for v in e[:n, n]]
+        self._plant_ab = (a, b[:, 0])
+        self.n = a.shape[0]
         self.c = [float(v) for v in c[0]]
-        self.d = float(d[0, 0])
-        self.n = n
-        self.x = [0.0] * n
+        self._plant_cache: dict[int, tuple[list[list[float]], list[float]]] = {}
+        self.x = [0.0] * self.n
         self.delay_steps = int(round(sim.plant.delay_s / self.dt))
-        self.u_queue: deque[float] = deque([0.0] * self.delay_steps)
+        self.u_delayed = 0.0  # the setpoint the plant sees now (after the delay)
+        self.pending: deque[tuple[int, float]] = deque()  # (step it takes effect, value)
+        self._link_cache: dict[tuple[int, bool], tuple] = {}
 
         # state
         self.t_s = 0.0
@@ -81,14 +91,12 @@ class World:
         self.enabled = False
         self.link_rad = 0.0
         self.link_w = 0.0
-        self.plant_deg = 0.0
         self.slip_rad = 0.0
         self.constraint_rad = 0.0
         self.constraint_w = 0.0
         self.hand_force_n = 0.0
         self.contact_force_n = 0.0
         self.contact = False
-        self.slipping = False
         self.slip_latch = False
         self.usm_zero_deg = 0.0
         self.link_zero_deg = 0.0
@@ -97,7 +105,10 @@ class World:
 
     # ---- driven by the devices -------------------------------------------------------------
     def set_setpoint(self, setpoint_deg: float) -> None:
-        self.setpoint_deg = setpoint_deg + self.usm_zero_deg
+        value = setpoint_deg + self.usm_zero_deg
+        if value != self.setpoint_deg:
+            self.pending.append((self.steps + self.delay_steps, value))
+        self.setpoint_deg = value
 
     def set_enabled(self, on: bool) -> None:
         if on and not self.enabled:
@@ -115,9 +126,34 @@ class World:
         num, den = self.rig.sim.plant.num, self.rig.sim.plant.den
         dc = num[-1] / den[-1]
         u = output_deg / dc if dc else 0.0
-        a, b, _, _ = signal.tf2ss(num, den)
-        self.x = [float(v) for v in -np.linalg.solve(a, b[:, 0] * u)]
-        self.u_queue = deque([u] * self.delay_steps)
+        a, b = self._plant_ab
+        self.x = [float(v) for v in -np.linalg.solve(a, b * u)]
+        self.u_delayed = u
+        self.pending.clear()
+
+    def _plant(self, k: int) -> tuple[list[list[float]], list[float]]:
+        cached = self._plant_cache.get(k)
+        if cached is None:
+            phi, gamma = _zoh(*self._plant_ab, k * self.dt)
+            cached = ([list(map(float, row)) for row in phi], [float(v) for v in gamma])
+            self._plant_cache[k] = cached
+        return cached
+
+    def _link_exact(self, k: int, attached_hand: bool) -> tuple:
+        """Exact step over k physics steps of the sliding link: x' = A x + B (c + r s)."""
+        key = (k, attached_hand)
+        cached = self._link_cache.get(key)
+        if cached is None:
+            j = self.inertia
+            kh, bh = (self.k_hand, self.b_hand) if attached_hand else (0.0, 0.0)
+            m = np.zeros((4, 4))
+            m[0, 1] = 1.0
+            m[1, 0], m[1, 1], m[1, 2] = -kh / j, -(bh + self.viscous_n_m_s) / j, 1.0 / j
+            m[2, 3] = 1.0
+            e = linalg.expm(m * k * self.dt)
+            cached = tuple(float(v) for v in e[:2, :].ravel())
+            self._link_cache[key] = cached
+        return cached
 
     # ---- physics ---------------------------------------------------------------------------
     def advance_to(self, t_s: float) -> None:
@@ -126,13 +162,72 @@ class World:
         if n_steps <= 0:
             return
         target = self.hand.target(self.steps * self.dt, self.link_rad, self.contact)
-        self._step_many(n_steps, target)
+        if not self._try_exact(n_steps, target):
+            self._step_fine(n_steps, target)
+        self.steps += n_steps
+        self.t_s = self.steps * self.dt
 
-    def _step_many(self, n_steps: int, target) -> None:
+    def _output_deg(self) -> float:
+        return sum(ci * xi for ci, xi in zip(self.c, self.x))
+
+    def _try_exact(self, n_steps: int, target) -> bool:
+        """One exact step for the whole tick when nothing discontinuous can happen in it."""
+        s0 = self.steps
+        pending = self.pending
+        while pending and pending[0][0] <= s0:
+            self.u_delayed = pending.popleft()[1]
+        if pending and pending[0][0] < s0 + n_steps:
+            return False
+        span = n_steps * self.dt
+        w0 = self.link_w
+        attached = self.hand.link_attached
+        if attached:
+            # any contact within reach of this tick's motion needs the fine steps
+            reach = (abs(w0) + abs(self.constraint_w)) * span * 2.0 + 0.002
+            if abs(self.link_rad - self.constraint_rad) + reach >= self.clearance_rad:
+                return False
+        holding = target is not None
+        if w0 == 0.0 and not holding:
+            link_next = (self.link_rad, 0.0)  # a free link at rest stays at rest
+            tau_h = 0.0
+        elif w0 == 0.0:
+            return False  # sticking or breaking away: Coulomb friction needs the fine steps
+        else:
+            sgn = 1.0 if w0 > 0 else -1.0
+            e00, e01, e02, e03, e10, e11, e12, e13 = self._link_exact(n_steps, holding)
+            p, v = (target.position_rad, target.velocity_rad_s) if holding else (0.0, 0.0)
+            kh, bh = self.k_hand, self.b_hand
+            const = (kh * p + bh * v if holding else 0.0) - sgn * self.friction_n_m
+            ramp = kh * v if holding else 0.0
+            th0 = self.link_rad
+            th1 = e00 * th0 + e01 * w0 + e02 * const + e03 * ramp
+            w1 = e10 * th0 + e11 * w0 + e12 * const + e13 * ramp
+            if w1 * sgn <= 0.0:
+                return False  # the link stops or turns within the tick
+            link_next = (th1, w1)
+            tau_h = kh * (p + v * span - th1) + bh * (v - w1) if holding else 0.0
+        if self.enabled:
+            phi, gamma = self._plant(n_steps)
+            x, u = self.x, self.u_delayed
+            self.x = [sum(row[k] * x[k] for k in range(self.n)) + g * u for row, g in zip(phi, gamma)]
+            cons = self._output_deg() * DEG + self.slip_rad
+        else:
+            cons = self.constraint_rad
+        self.constraint_w = (cons - self.constraint_rad) / span
+        self.constraint_rad = cons
+        self.link_rad, self.link_w = link_next
+        self.hand_force_n = tau_h / self.radius_m
+        self.contact_force_n = 0.0
+        self.contact = False
+        return True
+
+    def _step_fine(self, n_steps: int, target) -> None:
         dt, inv_j = self.dt, 1.0 / self.inertia
-        phi, gamma, c, x, nx = self.phi, self.gamma, self.c, self.x, self.n
-        q = self.u_queue
-        clr, kc, bc = self.clearance_rad, self.k_contact, self.b_contact
+        (phi, gamma), c, x, nx = self._plant(1), self.c, self.x, self.n
+        pending = self.pending
+        # a detached link (step, mls) never meets the constraint
+        clr = self.clearance_rad if self.hand.link_attached else math.inf
+        kc, bc = self.k_contact, self.b_contact
         kh, bh = self.k_hand, self.b_hand
         hold, fric_imp = self.holding_n_m, self.friction_n_m * dt * inv_j
         visc = 1.0 / (1.0 + dt * self.viscous_n_m_s * inv_j)
@@ -140,7 +235,8 @@ class World:
         slip = self.slip_rad
         c_prev = self.constraint_rad
         enabled = self.enabled
-        u_now = self.setpoint_deg
+        u = self.u_delayed
+        s0 = self.steps
         tgt_p = target.position_rad if target is not None else 0.0
         tgt_v = target.velocity_rad_s if target is not None else 0.0
         holding_hand = target is not None
@@ -149,32 +245,20 @@ class World:
         for i in range(n_steps):
             # USM + driver plant (self-locked when disabled: the state stays put)
             if enabled:
-                if q:
-                    q.append(u_now)
-                    u = q.popleft()
-                else:
-                    u = u_now
+                while pending and pending[0][0] <= s0 + i:
+                    u = pending.popleft()[1]
                 if nx == 2:
                     x0, x1 = x
                     x[0] = phi[0][0] * x0 + phi[0][1] * x1 + gamma[0] * u
                     x[1] = phi[1][0] * x0 + phi[1][1] * x1 + gamma[1] * u
+                    plant_deg = c[0] * x[0] + c[1] * x[1]
                 else:
-                    old = list(x)
-                    for r_ in range(nx):
-                        acc = gamma[r_] * u
-                        row = phi[r_]
-                        for k in range(nx):
-                            acc += row[k] * old[k]
-                        x[r_] = acc
-                plant_deg = c[0] * x[0] + (c[1] * x[1] if nx > 1 else 0.0)
-                if nx > 2:
+                    x[:] = [sum(row[k] * x[k] for k in range(nx)) + g * u for row, g in zip(phi, gamma)]
                     plant_deg = sum(ck * xk for ck, xk in zip(c, x))
-                plant_rad = plant_deg * DEG
+                cons = plant_deg * DEG + slip
             else:
-                plant_rad = c_prev - slip
-            cons = plant_rad + slip
+                cons = c_prev
             cons_w = (cons - c_prev) / dt
-            c_prev = cons
             # contact over the clearance, compressive only
             gap = th - cons
             tau_c = 0.0
@@ -194,10 +278,9 @@ class World:
                     excess = (tau_c - lim) / kc
                     slip -= excess
                     cons -= excess
-                    c_prev = cons
                     tau_c = lim
                     slipping = True
-            # the hand
+            c_prev = cons
             if holding_hand:
                 tau_h = kh * (tgt_p + tgt_v * (i * dt) - th) + bh * (tgt_v - w)
             # link: explicit forces, implicit viscous and Coulomb friction
@@ -210,6 +293,7 @@ class World:
                 w = 0.0
             th += w * dt
         self.x = x
+        self.u_delayed = u
         self.link_rad, self.link_w = th, w
         self.slip_rad = slip
         self.constraint_w = (c_prev - self.constraint_rad) / (n_steps * dt)
@@ -217,10 +301,7 @@ class World:
         self.hand_force_n = tau_h / self.radius_m
         self.contact_force_n = -tau_c / self.radius_m
         self.contact = contact
-        self.slipping = slipping
         self.slip_latch = self.slip_latch or slipping
-        self.steps += n_steps
-        self.t_s = self.steps * dt
 
     # ---- sensors ---------------------------------------------------------------------------
     def usm_deg(self) -> float:
@@ -237,16 +318,19 @@ class World:
             # drawing noise in blocks: one rng call per sample would cost more than the physics
             self._noise = self.rng.normal(0.0, self.force_noise_n, (4096, 3)).tolist()
             self._noise_i = 0
-        noise = self._noise[self._noise_i]
+        out = self._noise[self._noise_i]
         self._noise_i += 1
         true = self.hand_force_n
         rng_n = self.force_range_n
         # a symmetric bow that peaks at the non-linearity spec at half range
-        x = min(abs(true) / rng_n, 1.0)
-        bowed = true + math.copysign(4.0 * self.force_bow_n * x * (1.0 - x), true)
-        out = list(noise)
-        out[self.force_axis] += bowed
-        return tuple(min(max(v, -rng_n), rng_n) for v in out)  # type: ignore[return-value]
+        x = abs(true) / rng_n
+        if x > 1.0:
+            x = 1.0
+        out[self.force_axis] += true + math.copysign(4.0 * self.force_bow_n * x * (1.0 - x), true)
+        fx, fy, fz = out
+        if -rng_n <= fx <= rng_n and -rng_n <= fy <= rng_n and -rng_n <= fz <= rng_n:
+            return (fx, fy, fz)
+        return (min(max(fx, -rng_n), rng_n), min(max(fy, -rng_n), rng_n), min(max(fz, -rng_n), rng_n))
 
     def take_slip(self) -> bool:
         """Whether the USM slipped since the last call (the board's overload flag)."""
@@ -259,5 +343,6 @@ class World:
     }
 
     def truth(self) -> tuple[float, ...]:
-        return (self.link_rad / DEG - self.link_zero_deg, self.constraint_rad / DEG - self.usm_zero_deg, self.link_w / DEG, self.hand_force_n,
-                self.contact_force_n, self.slip_rad / DEG, self.setpoint_deg)
+        return (self.link_rad / DEG - self.link_zero_deg, self.constraint_rad / DEG - self.usm_zero_deg,
+                self.link_w / DEG, self.hand_force_n, self.contact_force_n, self.slip_rad / DEG,
+                self.setpoint_deg - self.usm_zero_deg)
