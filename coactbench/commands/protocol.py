@@ -47,7 +47,9 @@ _COMMON_KEYS = {"kind", "name", "description", "command_hz", "sample_hz", "settl
 
 
 def register(app: typer.Typer) -> None:
-    app.add_typer(protocol_app, name="protocol")
+    # idempotent: cli.main() registers the commands on every call (tests call it many times)
+    if not any(group.typer_instance is protocol_app for group in app.registered_groups):
+        app.add_typer(protocol_app, name="protocol")
 
 
 # --- validate ------------------------------------------------------------------------------
@@ -149,11 +151,11 @@ def plan(loaded: LoadedProtocol, rig: Rig) -> dict[str, Any]:
         derived = {"rigid": m.virtual_stiffness_n_per_mm is None, "approach_s": m.approach_s, "push_s": m.push_s}
     elif hasattr(m, "amplitudes_deg"):
         derived = {"steps": len(m.amplitudes_deg)}
-    safety = {}
-    for key in SAFETY_KEYS:
-        rig_value = getattr(rig.config.safety, key)
-        own = getattr(m.safety, key)
-        safety[key] = {"rig": rig_value, "protocol": own, "effective": rig_value if own is None else min(rig_value, own)}
+    from ..runner import EffectiveSafety  # what the run's supervisor will enforce
+
+    effective = EffectiveSafety.of(rig, m)
+    safety = {key: {"rig": getattr(rig.config.safety, key), "protocol": getattr(m.safety, key),
+                    "effective": getattr(effective, key)} for key in SAFETY_KEYS}
     return {
         "file": loaded.source,
         "sha256": loaded.sha256,
