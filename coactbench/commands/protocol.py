@@ -56,7 +56,7 @@ def register(app: typer.Typer) -> None:
 
 @protocol_app.command("validate")
 def validate(
-    files: list[Path] = typer.Argument(..., metavar="FILE...", help="Protocol files to validate."),
+    files: list[Path] = typer.Argument(..., metavar="FILE", help="Protocol files to validate."),
     rig_path: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help=RIG_HELP),
 ) -> None:
     """Validate protocol files against a rig: `FILE: ok`, or every problem as file:line: field."""
