@@ -1,0 +1,91 @@
+"""`coactbench run` and `coactbench show` as a user meets them."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from coactbench.cli import main
+from coactbench.storage import read_run
+from tests.conftest import PROTOCOLS
+
+
+def test_run_writes_runs_utc_name_and_prints_its_path(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(PROTOCOLS / "wall.yaml"), "--operator", "Ada"]) == 0
+    printed = capsys.readouterr().out.strip().splitlines()[-1]
+    path = Path(printed)
+    assert path.parent == Path("runs") and path.exists()
+    stamp, name = path.stem.split("_", 1)
+    assert name == "wall-10deg" and len(stamp) == 16 and stamp.endswith("Z") and stamp[8] == "T"
+    run = read_run(path)
+    assert run.attrs["operator"] == "Ada" and run.attrs["seed"] == 0
+
+
+def test_out_folder_and_seed(tmp_path, capsys):
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "--out", str(tmp_path / "elsewhere"), "--seed", "5", "-q"]) == 0
+    files = list((tmp_path / "elsewhere").glob("*_step-response.h5"))
+    assert len(files) == 1 and read_run(files[0]).attrs["seed"] == 5
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(PROTOCOLS / "sweep.yaml"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "clearance-sweep" in out and "60.200 s" in out and "dry run" in out
+    assert not (tmp_path / "runs").exists()
+
+
+def test_existing_output_file_is_never_overwritten(tmp_path, capsys):
+    out = tmp_path / "x.h5"
+    out.write_bytes(b"precious")
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "-o", str(out), "-q"]) == 2
+    assert out.read_bytes() == b"precious"
+    assert "already exists" in capsys.readouterr().err
+
+
+def test_unknown_device_is_bad_input(tmp_path, capsys):
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "--device", "usb", "--out", str(tmp_path)]) == 2
+    assert "--device" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_tripped_limit_aborts_safely_keeps_samples_and_exits_1(tmp_path, capsys):
+    protocol = tmp_path / "tight.yaml"
+    text = (PROTOCOLS / "wall.yaml").read_text() + "safety: {max_force_n: 2.5}\n"
+    protocol.write_text(text)
+    out = tmp_path / "tight.h5"
+    assert main(["run", str(protocol), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "limit: force" in err and "Traceback" not in err
+    run = read_run(out)
+    assert run.attrs["status"] == "aborted"
+    assert run.attrs["status_reason"].startswith("limit: force")
+    assert run.samples["force"][:, 2].max() > 2.5
+    assert run.samples["t"][-1] > 5.0  # everything up to the trip is kept
+    messages = [e.message for e in run.events]
+    assert any(m.startswith("abort: limit: force") for m in messages)
+    assert "safe stop: USM held and disabled" in messages
+
+
+def test_show_lists_metadata_channels_events_and_timing(example_run, capsys):
+    path = example_run("wall")
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    for text in ("complete", "virtual_wall", "/samples/force", "(9700, 3)", "tick lateness", "p99", "slip", "/truth/link"):
+        assert text in out, text
+    assert main(["show", str(path), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["status"] == "complete" and data["samples"] == 9700
+    assert data["channels"]["force"]["units"] == "N"
+    assert set(data["timing"]) == {"p50_ms", "p99_ms", "max_ms"}
+
+
+def test_console_script_gives_one_line_errors_without_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "coactbench.cli", "show", str(tmp_path / "nope.h5")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "no such file" in proc.stderr
+    assert "Traceback" not in proc.stderr

@@ -1,0 +1,40 @@
+"""Shared fixtures: the example protocols run once per test session on the simulated rig."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from coactbench.devices.sim.devices import build_sim_rig
+from coactbench.protocol import load_protocol
+from coactbench.rig import load_rig
+from coactbench.runner import run_protocol
+
+REPO = Path(__file__).resolve().parents[1]
+PROTOCOLS = REPO / "protocols"
+EXAMPLES = ("step", "mls", "free", "sweep", "wall")
+
+
+@pytest.fixture(scope="session")
+def paper_rig():
+    return load_rig()
+
+
+@pytest.fixture(scope="session")
+def example_run(tmp_path_factory, paper_rig):
+    """example_run("wall") -> path of a run of protocols/wall.yaml (seed 0), made once per session."""
+    folder = tmp_path_factory.mktemp("example_runs")
+    made: dict[str, Path] = {}
+
+    def get(name: str, seed: int = 0) -> Path:
+        key = f"{name}-{seed}"
+        if key not in made:
+            loaded = load_protocol(PROTOCOLS / f"{name}.yaml", paper_rig.config)
+            devices = build_sim_rig(paper_rig.config, loaded.model, seed)
+            path = folder / f"{key}.h5"
+            run_protocol(loaded, paper_rig, devices, path, seed=seed)
+            made[key] = path
+        return made[key]
+
+    return get

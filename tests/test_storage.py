@@ -1,0 +1,170 @@
+"""Run files match DESIGN 3.3 field for field, hash reproducibly, and survive being killed."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from coactbench.storage import read_run, samples_sha256
+
+from tests.conftest import PROTOCOLS
+
+ROOT_ATTRS = {
+    "format", "format_version", "run_id", "kind", "name", "status", "status_reason", "started_utc",
+    "ended_utc", "device", "software_version", "python_version", "host", "operator", "rig_id", "seed",
+    "protocol_sha256", "samples_sha256",
+}
+SAMPLES = {  # name: (dtype, trailing shape, units)
+    "t": ("float64", (), "s"), "command": ("float64", (), "deg"), "constraint": ("float64", (), "deg"),
+    "link": ("float64", (), "deg"), "force": ("float64", (3,), "N"), "mode": ("uint8", (), ""),
+    "tick_late": ("float64", (), "s"),
+}
+
+
+def test_layout_matches_design_field_for_field(example_run):
+    path = example_run("wall")
+    with h5py.File(path, "r") as f:
+        assert ROOT_ATTRS <= set(f.attrs)
+        assert f.attrs["format"] == "coactbench.run" and f.attrs["format_version"] == 1
+        assert f.attrs["status"] == "complete" and f.attrs["device"] == "sim"
+        assert f.attrs["kind"] == "virtual_wall" and f.attrs["name"] == "wall-10deg"
+        assert len(f.attrs["run_id"]) == 36
+        for key in ("started_utc", "ended_utc"):
+            datetime.strptime(f.attrs[key], "%Y-%m-%dT%H:%M:%S.%fZ")
+        assert f["protocol"].attrs["yaml"] == (PROTOCOLS / "wall.yaml").read_text()
+        assert "rig_id: paper-usm-prototype" in f["rig"].attrs["yaml"]
+        assert "devices:" in f["rig"].attrs["yaml"]
+        g = f["samples"]
+        assert (g.attrs["NX_class"], g.attrs["signal"], g.attrs["axes"]) == ("NXdata", "constraint", "t")
+        assert set(g) == set(SAMPLES)
+        n = g["t"].shape[0]
+        assert n == 9700
+        for name, (dtype, shape, units) in SAMPLES.items():
+            ds = g[name]
+            assert ds.dtype == np.dtype(dtype), name
+            assert ds.shape == (n, *shape), name
+            assert ds.attrs["units"] == units, name
+            assert ds.chunks is not None and ds.maxshape[0] is None, name
+        np.testing.assert_allclose(np.diff(g["t"][...]), 1e-3, atol=1e-12)
+        assert set(np.unique(g["mode"][...])) == {0, 1}
+        ev = f["events"]
+        assert ev.dtype.names == ("t", "level", "message")
+        assert "units" in ev.attrs
+        assert all(h5py.check_string_dtype(ev.dtype[k]) for k in ("level", "message"))
+        messages = [m.decode() if isinstance(m, bytes) else m for m in ev["message"]]
+        assert any(m.startswith("slip") for m in messages)
+        assert "truth" in f and all("units" in ds.attrs for ds in f["truth"].values())
+        assert f["truth/link"].shape == (n,)
+    run = read_run(path)
+    assert run.computed_samples_sha256() == run.attrs["samples_sha256"]
+
+
+def _run(tmp_path: Path, name: str, seed: int, *extra: str) -> Path:
+    out = tmp_path / f"{name}-{seed}-{len(list(tmp_path.iterdir()))}.h5"
+    from coactbench.cli import main
+
+    assert main(["run", str(PROTOCOLS / f"{name}.yaml"), "-o", str(out), "--seed", str(seed), "--quiet", *extra]) == 0
+    return out
+
+
+def test_same_seed_same_samples_sha256(tmp_path):
+    a = read_run(_run(tmp_path, "step", 7))
+    b = read_run(_run(tmp_path, "step", 7))
+    c = read_run(_run(tmp_path, "step", 8))
+    assert a.attrs["run_id"] != b.attrs["run_id"]
+    assert a.attrs["samples_sha256"] == b.attrs["samples_sha256"] == samples_sha256(b.samples)
+    # the step has no noise in its encoder channels, but the force noise follows the seed
+    assert c.attrs["samples_sha256"] != a.attrs["samples_sha256"]
+
+
+def _start_realtime(out: Path, protocol: str = "free") -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "coactbench.cli", "run", str(PROTOCOLS / f"{protocol}.yaml"), "-o", str(out),
+         "--realtime", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+
+
+def _wait_for_file(out: Path, proc: subprocess.Popen, timeout_s: float = 30.0) -> float:
+    deadline = time.monotonic() + timeout_s
+    while not out.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the run file never appeared"
+        time.sleep(0.02)
+    return time.time()
+
+
+def test_sigkill_after_3_s_keeps_every_sample_older_than_1_s(tmp_path):
+    out = tmp_path / "killed.h5"
+    proc = _start_realtime(out)
+    _wait_for_file(out, proc)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGKILL)
+    killed_at = time.time()
+    proc.wait(timeout=10)
+    run = read_run(out)
+    assert run.interrupted and run.status == "interrupted"
+    started = datetime.strptime(run.attrs["started_utc"], "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=timezone.utc)
+    elapsed_s = killed_at - started.timestamp()
+    assert elapsed_s >= 3.0
+    # every sample older than one second at the moment of the kill is in the file
+    assert run.samples["t"][-1] >= elapsed_s - 1.0 - 0.2  # 0.2 s: the clock starts after the devices open
+    assert np.all(np.diff(run.samples["t"]) > 0)
+    # and `show` reads it, reporting it as interrupted
+    shown = subprocess.run([sys.executable, "-m", "coactbench.cli", "show", str(out)], capture_output=True, text=True)
+    assert shown.returncode == 0 and "interrupted" in shown.stdout
+
+
+def test_ctrl_c_aborts_keeps_samples_and_exits_130(tmp_path):
+    out = tmp_path / "interrupted.h5"
+    proc = _start_realtime(out)
+    _wait_for_file(out, proc)
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 130
+    assert "Traceback" not in stderr
+    assert len(stderr.strip().splitlines()) == 1, stderr
+    run = read_run(out)
+    assert run.attrs["status"] == "aborted"
+    assert "Ctrl-C" in run.attrs["status_reason"]
+    assert run.samples["t"][-1] >= 1.5
+    assert run.attrs["samples_sha256"] == run.computed_samples_sha256()
+    assert any(e.message.startswith("safe stop: USM held and disabled") for e in run.events)
+
+
+def test_sigterm_aborts_like_ctrl_c(tmp_path):
+    out = tmp_path / "terminated.h5"
+    proc = _start_realtime(out, "step")
+    _wait_for_file(out, proc)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=20)
+    assert proc.returncode == 130
+    run = read_run(out)
+    assert run.attrs["status"] == "aborted" and "SIGTERM" in run.attrs["status_reason"]
+
+
+def test_foreign_and_missing_files_are_input_errors(tmp_path):
+    from coactbench.errors import InputError
+
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f.attrs["format"] = "something.else"
+    with pytest.raises(InputError, match="not a coactbench run file"):
+        read_run(foreign)
+    text = tmp_path / "text.h5"
+    text.write_text("hello")
+    with pytest.raises(InputError, match="not a readable HDF5 file"):
+        read_run(text)
+    with pytest.raises(InputError, match="no such file"):
+        read_run(tmp_path / "absent.h5")
