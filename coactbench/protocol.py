@@ -389,3 +389,52 @@ def load_protocol(path: Path | str, rig: RigConfig) -> LoadedProtocol:
 
 def protocol_from_text(text: str, rig: RigConfig, source: str = "<protocol>") -> LoadedProtocol:
     return _finish(parse_yaml_text(text, source), rig)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One stretch of a protocol's schedule, in seconds from the start."""
+
+    start_s: float
+    end_s: float
+    what: str
+
+
+def segments(model) -> list[Segment]:
+    """The schedule of a protocol as its runner and operator script will play it."""
+    out = [Segment(0.0, model.settle_s, "settle: constraint at home")] if model.settle_s > 0 else []
+    t = model.settle_s
+    if isinstance(model, StepProtocol):
+        for a in model.amplitudes_deg:
+            out.append(Segment(t, t + model.hold_s, f"step to {a:g} deg, hold"))
+            t += model.hold_s
+            if model.return_to_zero:
+                out.append(Segment(t, t + model.hold_s, "back to 0 deg, hold"))
+                t += model.hold_s
+    elif isinstance(model, MlsProtocol):
+        period = model.length * model.shift_period_s
+        out.append(Segment(t, t + period * model.periods,
+                           f"MLS +/-{model.amplitude_deg:g} deg: {model.periods} periods of N = {model.length} "
+                           f"x {model.shift_period_s:g} s; first {model.estimation_fraction:.0%} for estimation"))
+    elif isinstance(model, FreeSpaceProtocol):
+        op = model.operator
+        out.append(Segment(t, t + model.duration_s, f"free motion up to {op.amplitude_deg:g} deg, "
+                           f"below {op.max_freq_hz:g} Hz and {op.max_speed_rpm:g} rpm; constraint tracks the link"))
+    elif isinstance(model, ClearanceSweepProtocol):
+        cycle = model.cycles_per_amplitude / model.frequency_hz
+        for a in model.amplitude_list_deg:
+            out.append(Segment(t, t + cycle, f"{model.cycles_per_amplitude} cycle(s) of +/-{a:g} deg at {model.frequency_hz:g} Hz"))
+            t += cycle
+        if model.stop_on_contact:
+            out.append(Segment(t, t, "the run stops at the first contact"))
+    elif isinstance(model, VirtualWallProtocol):
+        op = model.operator
+        wall = "rigid" if model.virtual_stiffness_n_per_mm is None else f"{model.virtual_stiffness_n_per_mm:g} N/mm"
+        out.append(Segment(t, t + model.approach_s, f"approach the {wall} wall at {model.wall_deg:g} deg at {op.approach_speed_deg_s:g} deg/s"))
+        t += model.approach_s
+        out.append(Segment(t, t + model.push_s, f"press at {op.force_ramp_n_per_s:g} N/s up to {op.max_force_n:g} N"))
+        t += model.push_s
+        out.append(Segment(t, t + op.hold_s, f"hold {op.max_force_n:g} N"))
+        t += op.hold_s
+        out.append(Segment(t, model.duration_s, "let go"))
+    return out

@@ -12,7 +12,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from ..errors import InputError
 from ..protocol import load_protocol
 from ..rig import load_rig
-from ..runner import EffectiveSafety, run_protocol
+from ..runner import run_protocol
 from ..storage import run_file_name
 
 console = Console(highlight=False)
@@ -87,15 +87,14 @@ def _open_devices(device: str, rig, protocol_model, seed: int, realtime: bool):
 def _print_plan(loaded, rig) -> None:
     from rich.table import Table
 
-    p = loaded.model
-    safety = EffectiveSafety.of(rig, p)
-    table = Table(title=f"plan: {p.name} ({p.kind})", show_header=False)
-    table.add_row("duration", f"{p.duration_s:.3f} s ({int(round(p.duration_s * p.sample_hz))} samples)")
-    table.add_row("rates", f"commands {p.command_hz:g} Hz, samples {p.sample_hz:g} Hz")
-    table.add_row("rig", rig.config.rig_id)
-    for key, value in vars(safety).items():
-        table.add_row(f"safety {key}", f"{value:g}")
-    for name, limit in p.limits.items():
-        table.add_row(f"limit {name}", ", ".join(f"{k} {v:g}" for k, v in limit.model_dump().items() if v is not None))
+    from ..protocol import segments
+    from .protocol import plan, render_plan
+
+    render_plan(plan(loaded, rig))
+    table = Table(title="Segments", title_justify="left")
+    for col in ("from (s)", "to (s)", "what"):
+        table.add_column(col, justify="left" if col == "what" else "right")
+    for seg in segments(loaded.model):
+        table.add_row(f"{seg.start_s:.3f}", f"{seg.end_s:.3f}", seg.what)
     console.print(table)
     console.print("dry run: no device was touched and no file was written")

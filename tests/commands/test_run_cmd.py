@@ -34,7 +34,8 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tmp_path, monkeypatch, capsy
     monkeypatch.chdir(tmp_path)
     assert main(["run", str(PROTOCOLS / "sweep.yaml"), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "clearance-sweep" in out and "60.200 s" in out and "dry run" in out
+    assert "clearance-sweep" in out and "60.2 s" in out and "Segments" in out and "dry run" in out
+    assert "cycle(s) of +/-48 deg at 0.2 Hz" in out
     assert not (tmp_path / "runs").exists()
 
 
