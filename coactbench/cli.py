@@ -30,9 +30,13 @@ def _main(debug: bool = typer.Option(False, "--debug", help="Show tracebacks of 
 
 
 def _register() -> None:
+    # main() may be called many times in one process (tests); register the commands once
+    if _state.get("registered"):
+        return
     from .commands import register_all
 
     register_all(app)
+    _state["registered"] = True
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,7 @@ inside the link range, speeds within the rig). Every problem is reported as
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 from dataclasses import dataclass, field
@@ -362,16 +363,21 @@ def rig_cutoff_hz(rig: RigConfig) -> float:
 
 def rig_settling_time_s(rig: RigConfig) -> float:
     """The time the rig's T(s) takes to reach its final value on a step (t_s of Eq. 2, delay included)."""
+    tf = rig.usm.transfer_function
+    return _first_reach_s(tuple(tf.num), tuple(tf.den), tf.delay_s)
+
+
+@functools.lru_cache(maxsize=16)
+def _first_reach_s(num: tuple[float, ...], den: tuple[float, ...], delay_s: float) -> float:
     import numpy as np
     from scipy import signal
 
-    tf = rig.usm.transfer_function
     t = np.linspace(0, 1.0, 20001)
-    _, y = signal.step(signal.lti(tf.num, tf.den), T=t)
-    final = tf.dc_gain
+    _, y = signal.step(signal.lti(num, den), T=t)
+    final = num[-1] / den[-1]
     reached = np.nonzero(y >= final)[0]
     first = t[reached[0]] if reached.size else t[np.argmax(y)]
-    return float(first + tf.delay_s)
+    return float(first + delay_s)
 
 
 def _finish(doc: LoadedYaml, rig: RigConfig) -> LoadedProtocol:

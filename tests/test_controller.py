@@ -1,0 +1,83 @@
+"""The co-actuation control law: placement error of the paper's controller and the integral fix."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from coactbench.controller import Controller, excitation_deg
+from coactbench.devices.sim.devices import build_sim_rig
+from coactbench.protocol import protocol_from_text
+from coactbench.runner import run_protocol
+from coactbench.storage import MODE_CONSTRAINED, MODE_FREE, read_run
+
+WALL = """kind: virtual_wall
+name: wall-test
+operator: {approach_speed_deg_s: 2, force_ramp_n_per_s: 2, max_force_n: 3, hold_s: 0.2}
+wall_deg: 10
+"""
+
+
+def _run(tmp_path, rig, text):
+    loaded = protocol_from_text(text, rig.config)
+    path = tmp_path / "run.h5"
+    run_protocol(loaded, rig, build_sim_rig(rig.config, loaded.model, 0), path, seed=0)
+    return read_run(path)
+
+
+def _placement_error_deg(run) -> float:
+    event = next(e for e in run.events if e.message.startswith("placement"))
+    return float(re.search(r"error ([-+\d.]+) deg", event.message).group(1))
+
+
+def test_paper_controller_leaves_the_wall_4_percent_short(tmp_path, paper_rig):
+    run = _run(tmp_path, paper_rig, WALL)
+    # DC gain 0.9587 of (10 - 1.62) deg: 0.347 deg short, within a count
+    assert _placement_error_deg(run) == pytest.approx(-(1 - 41386 / 43170) * (10 - 1.62), abs=0.022)
+
+
+def test_integral_compensation_lands_the_wall_within_one_count(tmp_path, paper_rig):
+    run = _run(tmp_path, paper_rig, WALL + "controller: {compensation: integral}\n")
+    assert abs(_placement_error_deg(run)) <= 0.022
+
+
+def test_integral_compensation_keeps_free_motion_over_the_whole_range_clear(tmp_path, paper_rig):
+    text = """kind: free_space
+name: free-wide
+duration_s: 20
+operator: {amplitude_deg: 50, max_freq_hz: 0.2}
+"""
+    plain = _run(tmp_path / "a", paper_rig, text)
+    compensated = _run(tmp_path / "b", paper_rig, text + "controller: {compensation: integral}\n")
+    assert np.abs(plain.samples["link"]).max() > 45
+    assert [e for e in plain.events if e.message.startswith("contact")]  # 0.045 * 50 deg > 1.62 deg
+    assert not [e for e in compensated.events if e.message.startswith("contact")]
+    gap = np.abs(compensated.samples["link"] - compensated.samples["constraint"])
+    assert gap.max() < 0.5 * paper_rig.config.geometry.max_clearance_deg
+
+
+def test_rigid_wall_setpoint_and_admittance(paper_rig):
+    rigid = Controller(protocol_from_text(WALL, paper_rig.config).model, paper_rig.config)
+    assert rigid.update(1.0, 5.0, 4.8, (0, 0, 0)).setpoint_deg == 5.0
+    cmd = rigid.update(1.0, 9.0, 8.0, (0, 0, 2.0))
+    assert cmd.setpoint_deg == pytest.approx(10 - 1.62) and cmd.mode == MODE_CONSTRAINED
+    soft = Controller(protocol_from_text(WALL + "virtual_stiffness_n_per_mm: 10\n", paper_rig.config).model,
+                      paper_rig.config)
+    # 2 N into a 10 N/mm wall: 0.2 mm at 0.16 m = 0.0716 deg further out
+    assert soft.update(1.0, 9.0, 8.0, (0, 0, 2.0)).setpoint_deg == pytest.approx(10 - 1.62 + np.degrees(0.2e-3 / 0.16))
+    negative = protocol_from_text(WALL.replace("wall_deg: 10", "wall_deg: -10\nside: negative"), paper_rig.config).model
+    neg = Controller(negative, paper_rig.config)
+    assert neg.update(1.0, -9.0, -8.0, (0, 0, -1.0)).setpoint_deg == pytest.approx(-10 + 1.62)
+    assert neg.update(1.0, -3.0, -3.0, (0, 0, 0)).mode == MODE_FREE
+
+
+def test_excitation_schedules(paper_rig):
+    step = protocol_from_text("kind: step\nname: s\namplitudes_deg: [1, 2]\nhold_s: 0.5\n", paper_rig.config).model
+    assert [excitation_deg(step, t) for t in (0.1, 0.3, 0.8, 1.3, 1.8, 2.3)] == [0, 1, 0, 2, 0, 0]
+    mls = protocol_from_text("kind: mls\nname: m\namplitude_deg: 2.2\nshift_period_s: 0.02\nbits: 4\nperiods: 2\n",
+                             paper_rig.config).model
+    values = [excitation_deg(mls, 0.2 + 0.02 * k + 0.01) for k in range(30)]
+    assert set(values) == {2.2, -2.2} and values[:15] == values[15:]
+    assert excitation_deg(mls, 0.2 + 0.6 + 0.01) == 0.0
