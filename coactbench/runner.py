@@ -57,6 +57,7 @@ class Supervisor:
     def __init__(self, limits: EffectiveSafety, command_hz: float):
         self.limits = limits
         self.command_hz = command_hz
+        self._max_force_sq = limits.max_force_n ** 2
         self._link_at_last_command: float | None = None
 
     def check(self, link_deg: float, constraint_deg: float, setpoint_deg: float,
@@ -72,8 +73,9 @@ class Supervisor:
             raise SafetyTrip(f"limit: link at {link_deg:.2f} deg is outside +/-{lim.angle_range_deg:g} deg")
         if abs(constraint_deg) > lim.angle_range_deg:
             raise SafetyTrip(f"limit: constraint at {constraint_deg:.2f} deg is outside +/-{lim.angle_range_deg:g} deg")
-        force = math.sqrt(force_n[0] ** 2 + force_n[1] ** 2 + force_n[2] ** 2)
-        if force > lim.max_force_n:
+        fx, fy, fz = force_n
+        if fx * fx + fy * fy + fz * fz > self._max_force_sq:
+            force = math.sqrt(fx * fx + fy * fy + fz * fz)
             raise SafetyTrip(f"limit: force {force:.2f} N exceeds {lim.max_force_n:g} N")
         if abs(setpoint_deg - constraint_deg) > lim.max_following_error_deg:
             raise SafetyTrip(f"limit: following error {abs(setpoint_deg - constraint_deg):.2f} deg exceeds "
@@ -141,6 +143,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
     supervisor = Supervisor(EffectiveSafety.of(rig, p), p.command_hz)
     contact = _ContactWatch(cfg.geometry.max_clearance_deg, cfg.link_encoder.resolution_deg)
     watch_contact = not isinstance(p, (StepProtocol, MlsProtocol))
+    axis = cfg.force_sensor.axis_index
     n_ticks = int(math.ceil(p.duration_s * p.sample_hz))
     spc = p.samples_per_command
     usm, link_enc, force_sensor, clock, truth = (devices.usm, devices.link_encoder, devices.force_sensor,
@@ -181,7 +184,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                 writer.append(t, setpoint, fb.usm_deg, link, force, mode, late,
                               truth.truth_sample() if truth is not None else None)
                 if fb.slip and not slipping:
-                    writer.event(t, "warning", f"slip: the USM was back-driven at {force[cfg.force_sensor.axis_index]:.2f} N "
+                    writer.event(t, "warning", f"slip: the USM was back-driven at {force[axis]:.2f} N "
                                  f"(link {link:.3f} deg, constraint {fb.usm_deg:.3f} deg)")
                 slipping = fb.slip
                 if watch_contact and contact.update(link - fb.usm_deg):
@@ -197,7 +200,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                         break
                 supervisor.check(link, fb.usm_deg, setpoint, force, late, fb, command_tick)
                 if progress is not None and t >= next_progress:
-                    progress(t, link, force[cfg.force_sensor.axis_index])
+                    progress(t, link, force[axis])
                     next_progress = t + progress_every_s
         except SafetyTrip as exc:
             status, reason = "aborted", str(exc)

@@ -8,7 +8,7 @@ LinkEncoder of a backend may simply return the link angle of the board's latest 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 
 @dataclass(frozen=True)
@@ -21,9 +21,10 @@ class DeviceIdentity:
     firmware: str
 
 
-@dataclass(frozen=True)
-class UsmFeedback:
-    """One reply of the USM board: device time, both encoder angles, and its status flags."""
+class UsmFeedback(NamedTuple):
+    """One reply of the USM board: device time, both encoder angles, and its status flags.
+
+    A NamedTuple rather than a frozen dataclass: one is made at every sample tick."""
 
     t_s: float
     usm_deg: float

@@ -41,7 +41,10 @@ class Hand:
 
 
 class RandomMotionHand(Hand):
-    """Band-limited random motion: a few sinusoids below max_freq_hz, faded in, scaled to amplitude."""
+    """Band-limited random motion: a few sinusoids below max_freq_hz, faded in, scaled to the
+    operator's amplitude and capped at their speed. The motion is tabulated once (position and
+    velocity) and read back by cubic Hermite interpolation: exact to well below an encoder count
+    at 50 table points per period of the highest frequency, and cheap at every tick."""
 
     link_attached = True
 
@@ -49,48 +52,46 @@ class RandomMotionHand(Hand):
         op = protocol.operator
         rng = np.random.default_rng(seed)
         n = 6
-        self.freqs_hz = rng.uniform(0.25 * op.max_freq_hz, op.max_freq_hz, n)
-        self.phases = rng.uniform(0, 2 * math.pi, n)
+        freqs_hz = rng.uniform(0.25 * op.max_freq_hz, op.max_freq_hz, n)
+        phases = rng.uniform(0, 2 * math.pi, n)
         weights = rng.uniform(0.5, 1.0, n)
-        self._w = (2 * math.pi * self.freqs_hz).tolist()
         self.start_s = protocol.settle_s
-        self.fade_s = min(2.0, protocol.duration_s / 4)
-        self.end_s = protocol.settle_s + protocol.duration_s
-        t = np.linspace(0, protocol.duration_s, max(2000, int(protocol.duration_s * 200)))
-        raw = self._raw(t, weights, 1.0)[0]
-        peak = float(np.max(np.abs(raw))) or 1.0
-        self.weights = weights * math.radians(op.amplitude_deg) / peak
-        # cap the speed at the operator's max_speed_rpm (1 rpm = 6 deg/s)
-        speed = np.abs(self._raw(t, self.weights, 1.0)[1])
-        limit = math.radians(op.max_speed_rpm * 6.0)
-        if speed.max() > limit:
-            self.weights = self.weights * (limit / speed.max())
-        self._phases, self._weights = self.phases.tolist(), self.weights.tolist()
-
-    def _raw(self, t, weights, _):
-        w = 2 * math.pi * self.freqs_hz
-        arg = np.multiply.outer(np.atleast_1d(t), w) + self.phases
-        # subtract the value at t = 0 so the motion starts from home
-        pos = (np.sin(arg) - np.sin(self.phases)) @ weights
+        self.duration_s = protocol.duration_s
+        self.step_s = 1.0 / max(50.0 * op.max_freq_hz, 100.0)
+        tau = np.arange(0.0, protocol.duration_s + 2 * self.step_s, self.step_s)
+        w = 2 * math.pi * freqs_hz
+        arg = np.multiply.outer(tau, w) + phases
+        # subtract the value at t = 0 so the motion starts from home; fade in with a raised cosine
+        pos = (np.sin(arg) - np.sin(phases)) @ weights
         vel = (np.cos(arg) * w) @ weights
-        fade = np.clip(np.atleast_1d(t) / self.fade_s, 0, 1)
-        env = 0.5 - 0.5 * np.cos(math.pi * fade)
-        denv = np.where(fade < 1, 0.5 * math.pi / self.fade_s * np.sin(math.pi * fade), 0.0)
-        return pos * env, vel * env + pos * denv
+        fade_s = min(2.0, protocol.duration_s / 4)
+        x = np.clip(tau / fade_s, 0, 1)
+        env = 0.5 - 0.5 * np.cos(math.pi * x)
+        denv = np.where(x < 1, 0.5 * math.pi / fade_s * np.sin(math.pi * x), 0.0)
+        pos, vel = pos * env, vel * env + pos * denv
+        scale = math.radians(op.amplitude_deg) / (float(np.max(np.abs(pos))) or 1.0)
+        limit = math.radians(op.max_speed_rpm * 6.0)  # 1 rpm = 6 deg/s
+        scale = min(scale, limit / (float(np.max(np.abs(vel))) or 1.0))
+        self.pos, self.vel = (pos * scale).tolist(), (vel * scale).tolist()
 
     def target(self, t_s, link_rad, contact):
-        tau = min(max(t_s - self.start_s, 0.0), self.end_s - self.start_s)
-        pos = vel = 0.0
-        # plain floats: this runs at every sample tick
-        for wi, ph, a in zip(self._w, self._phases, self._weights):
-            pos += a * (math.sin(wi * tau + ph) - math.sin(ph))
-            vel += a * wi * math.cos(wi * tau + ph)
-        fade = min(tau / self.fade_s, 1.0)
-        env = 0.5 - 0.5 * math.cos(math.pi * fade)
-        denv = 0.5 * math.pi / self.fade_s * math.sin(math.pi * fade) if fade < 1 else 0.0
-        if t_s >= self.end_s or t_s < self.start_s:
-            return HandTarget(pos * env, 0.0)
-        return HandTarget(pos * env, vel * env + pos * denv)
+        tau = t_s - self.start_s
+        if tau <= 0.0:
+            return HandTarget(0.0, 0.0)
+        if tau >= self.duration_s:
+            tau, moving = self.duration_s, False
+        else:
+            moving = True
+        h = self.step_s
+        i = int(tau / h)
+        u = tau / h - i
+        p0, p1, v0, v1 = self.pos[i], self.pos[i + 1], self.vel[i] * h, self.vel[i + 1] * h
+        u2, u3 = u * u, u * u * u
+        pos = (2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * v0 + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * v1
+        if not moving:
+            return HandTarget(pos, 0.0)
+        vel = ((6 * u2 - 6 * u) * p0 + (3 * u2 - 4 * u + 1) * v0 + (-6 * u2 + 6 * u) * p1 + (3 * u2 - 2 * u) * v1) / h
+        return HandTarget(pos, vel)
 
 
 class SweepHand(Hand):

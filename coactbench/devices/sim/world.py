@@ -208,9 +208,15 @@ class World:
             tau_h = kh * (p + v * span - th1) + bh * (v - w1) if holding else 0.0
         if self.enabled:
             phi, gamma = self._plant(n_steps)
-            x, u = self.x, self.u_delayed
-            self.x = [sum(row[k] * x[k] for k in range(self.n)) + g * u for row, g in zip(phi, gamma)]
-            cons = self._output_deg() * DEG + self.slip_rad
+            x, u, c = self.x, self.u_delayed, self.c
+            if self.n == 2:
+                x0, x1 = x
+                x[0] = phi[0][0] * x0 + phi[0][1] * x1 + gamma[0] * u
+                x[1] = phi[1][0] * x0 + phi[1][1] * x1 + gamma[1] * u
+                cons = (c[0] * x[0] + c[1] * x[1]) * DEG + self.slip_rad
+            else:
+                self.x = [sum(row[k] * x[k] for k in range(self.n)) + g * u for row, g in zip(phi, gamma)]
+                cons = self._output_deg() * DEG + self.slip_rad
         else:
             cons = self.constraint_rad
         self.constraint_w = (cons - self.constraint_rad) / span
