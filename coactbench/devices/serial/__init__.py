@@ -1,10 +1,89 @@
-"""Serial backend: coact-usm/1 and SRI M8128 drivers over pyserial, and the pty emulator."""
+"""Serial backend: coact-usm/1 and SRI M8128 drivers over pyserial, and the pty emulator.
+
+`open_serial_rig` opens the real rig from the rig file's `connection` part: the USM board
+(which reads both encoders) and the force sensor's M8128 box, a real-time clock, their
+identities for the run's /rig, their link statistics, and the highest sample rate the two
+links carry at their baud rates (the runner refuses a protocol that asks for more).
+"""
 
 from __future__ import annotations
 
 from ...errors import DeviceError
+from ...rig import Rig, RigConfig
 
 
-def open_serial_rig(rig):
-    """Open the real rig's devices from the rig file's `connection` part."""
-    raise DeviceError("the serial backend is not available in this build")
+def port_problems(rig: RigConfig, source: str) -> list[str]:
+    """One line per device whose port is not configured."""
+    out = []
+    for device in ("usm", "force_sensor"):
+        if not getattr(rig.connection, device).port:
+            out.append(f"{device}: no port configured in {source} connection.{device}.port")
+    return out
+
+
+def rig_source(rig: Rig | RigConfig) -> str:
+    return rig.source if isinstance(rig, Rig) else f"rig {rig.rig_id!r}"
+
+
+def open_usm(rig: RigConfig):
+    from .usm import CoactUsm
+
+    c = rig.connection.usm
+    return CoactUsm(c.port, c.baud, c.timeout_s)
+
+
+def open_force_sensor(rig: RigConfig):
+    from .sri import SriM8128
+
+    c = rig.connection.force_sensor
+    return SriM8128(c.port, c.baud, c.timeout_s, sensor_model=rig.force_sensor.model)
+
+
+def max_sample_rate(rig: RigConfig, board_res_deg: float, board_max_rate_hz: float) -> tuple[float, str]:
+    """The sample rate both links carry, and why, in numbers."""
+    from .sri import FRAME_BYTES, sri_max_frame_hz
+    from .usm import usm_max_sample_hz
+
+    c = rig.connection
+    range_deg = max(rig.safety.angle_range_deg, rig.geometry.link_range_deg)
+    usm_hz, per_tick = usm_max_sample_hz(c.usm.baud, board_res_deg, range_deg)
+    sri_hz = sri_max_frame_hz(c.force_sensor.baud)
+    reasons = [f"coact-usm/1 at {c.usm.baud} baud carries {usm_hz:.0f} samples/s "
+               f"({per_tick} bytes a tick for a request and its reply, 10 bits a byte)",
+               f"the SRI M8128 at {c.force_sensor.baud} baud carries {sri_hz:.0f} frames/s "
+               f"({FRAME_BYTES}-byte frames)"]
+    limit = min(usm_hz, sri_hz)
+    if board_max_rate_hz < limit:
+        limit = board_max_rate_hz
+        reasons.append(f"the USM board takes at most {board_max_rate_hz:g} requests/s (CFG max_rate_hz)")
+    return limit, "; ".join(reasons)
+
+
+def open_serial_rig(rig: Rig | RigConfig):
+    """Open the real rig's devices from the rig file's `connection` part (a RigDevices)."""
+    from ..base import RigDevices
+    from ..sim.devices import PacedClock
+    from .usm import CoactLinkEncoder
+
+    config = rig.config if isinstance(rig, Rig) else rig
+    problems = port_problems(config, rig_source(rig))
+    if problems:
+        raise DeviceError("\n".join(problems))
+    usm = open_usm(config)
+    try:
+        force = open_force_sensor(config)
+    except BaseException:
+        usm.close()
+        raise
+    hz, reason = max_sample_rate(config, usm.config.res_deg, usm.config.max_rate_hz)
+    return RigDevices(
+        device="serial",
+        usm=usm,
+        link_encoder=CoactLinkEncoder(usm),
+        force_sensor=force,
+        clock=PacedClock(world=None),  # the rig's time is the wall clock
+        identities=[usm.identify(), force.identify()],
+        link_stats={"usm": usm.stats, "force_sensor": force.stats},
+        max_sample_hz=hz,
+        max_sample_hz_reason=reason,
+    )

@@ -1,0 +1,102 @@
+"""`coactbench sim serve`: the simulated rig on two pseudo-terminals, for the serial drivers.
+
+Thin: build the Emulator (devices/serial/emulator.py) from the rig and protocol, self-test
+it, write the rig file pointing at its ptys, print what it sees until Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+from ..errors import DeviceError, InputError
+
+sim_app = typer.Typer(name="sim", help="The simulated rig behind serial ports (pseudo-terminals).", no_args_is_help=True)
+out = Console(highlight=False, soft_wrap=True)
+
+
+def register(app: typer.Typer) -> None:
+    if not any(group.typer_instance is sim_app for group in app.registered_groups):
+        app.add_typer(sim_app, name="sim")
+
+
+class _Stop(BaseException):
+    """SIGTERM: stop serving, like Ctrl-C."""
+
+
+@sim_app.command("serve")
+def serve(
+    rig_file: Optional[Path] = typer.Option(None, "--rig", metavar="RIG.yaml", help="Rig whose physics to serve (default: the built-in paper rig)."),
+    protocol_file: Optional[Path] = typer.Option(None, "--protocol", metavar="PROTOCOL.yaml",
+                                                 help="The simulated hand plays this protocol's operator script from each EN 1 (default: hands off)."),
+    write_rig: Optional[Path] = typer.Option(None, "--write-rig", metavar="FILE", help="Write the rig with its connection on the ptys here (once both answer)."),
+    baud: int = typer.Option(921600, "--baud", help="Baud rate written into the rig file (ptys carry any; it sets the rate limit the runner checks)."),
+    latency_ms: float = typer.Option(0.0, "--latency-ms", metavar="X", help="Delay every reply by X ms."),
+    drop_rate: float = typer.Option(0.0, "--drop-rate", metavar="P", help="Probability that a USM reply line or a force frame is dropped."),
+    corrupt_rate: float = typer.Option(0.0, "--corrupt-rate", metavar="P", help="Probability that a USM reply line or a force frame has a byte flipped."),
+    disconnect_after: Optional[float] = typer.Option(None, "--disconnect-after", metavar="S",
+                                                     help="Close the ports S seconds after the host first talks to them."),
+    disconnect_only: str = typer.Option("both", "--disconnect-only", metavar="DEVICE", help="Which ports --disconnect-after closes: both, usm or force_sensor."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the physics (default: the rig's)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the ports and the rig file, not the board's events."),
+) -> None:
+    """Serve the simulated rig on two ptys (coact-usm/1 and SRI M8128) until Ctrl-C."""
+    from ..devices.serial.emulator import Emulator, Faults
+    from ..protocol import load_protocol
+    from ..rig import load_rig
+
+    rig = load_rig(rig_file)
+    protocol = load_protocol(protocol_file, rig.config).model if protocol_file is not None else None
+    faults = Faults(latency_s=latency_ms / 1000.0, drop_rate=drop_rate, corrupt_rate=corrupt_rate,
+                    disconnect_after_s=disconnect_after, disconnect=disconnect_only)
+    problems = faults.problems()
+    if baud <= 0:
+        problems.append(f"--baud: {baud} must be a positive number of bits per second")
+    if problems:
+        raise InputError("\n".join(problems))
+    if write_rig is not None and (write_rig.is_dir() or not write_rig.parent.is_dir()):
+        raise InputError(f"--write-rig: {write_rig} is not a file in an existing folder")
+
+    def show(event) -> None:
+        if not quiet:
+            out.print(str(event), markup=False)
+
+    emulator = Emulator(rig.config, protocol, seed=seed, faults=faults, on_event=show)
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        def on_term(signum, frame):
+            raise _Stop()
+
+        old_term = signal.signal(signal.SIGTERM, on_term)
+    try:
+        emulator.start()
+        try:
+            emulator.self_test()
+        except DeviceError as exc:
+            raise DeviceError(f"the emulator's self-test failed: {exc}") from None
+        emulator.arm_faults()
+        out.print(f"usm (coact-usm/1): {emulator.usm_port}", markup=False)
+        out.print(f"force_sensor (sri-m8128): {emulator.force_port}", markup=False)
+        if write_rig is not None:
+            emulator.write_rig(write_rig, baud=baud)
+            out.print(f"rig file: {write_rig}", markup=False)
+        what = f"the hand plays {protocol.name!r} from each EN 1" if protocol is not None else "the hand is off"
+        out.print(f"serving ({what}); Ctrl-C to stop", markup=False)
+        while emulator.alive:
+            time.sleep(0.1)
+        raise DeviceError(f"the emulator stopped: {emulator.error}")
+    except (KeyboardInterrupt, _Stop):
+        pass
+    finally:
+        emulator.stop()
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+    if not quiet:
+        heard = ", ".join(f"{k} x{v}" for k, v in sorted(emulator.received.items())) or "nothing"
+        out.print(f"stopped; the board received: {heard}", markup=False)
