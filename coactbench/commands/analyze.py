@@ -1,0 +1,117 @@
+"""`coactbench analyze`: analyse run files, print the results, write RUN.analysis.json beside each."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from ..analyze import analysis_document, analyze_run
+from ..errors import InputError, LimitFailed
+from ..storage import analysis_path, read_run, write_json_atomic
+
+console = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+OUTCOME_STYLE = {"pass": "green", "fail": "bold red", "marginal": "yellow"}
+
+
+def register(app: typer.Typer) -> None:
+    app.command("analyze")(analyze)
+
+
+def is_current(run_path: Path) -> bool:
+    """Whether the run has an analysis file made from exactly its samples."""
+    target = analysis_path(run_path)
+    if not target.exists():
+        return False
+    try:
+        doc = json.loads(target.read_text(encoding="utf-8"))
+        run = read_run(run_path, with_truth=False)
+    except (ValueError, OSError, InputError):
+        return False
+    return doc.get("samples_sha256") == (run.attrs.get("samples_sha256") or run.computed_samples_sha256())
+
+
+def _pending_runs(folder: Path) -> list[Path]:
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
+    return [p for p in sorted(folder.glob("*.h5")) if not is_current(p)]
+
+
+def analyze(
+    run_files: list[Path] = typer.Argument(None, metavar="[RUN.h5 ...]",
+                                           help="Run files (default: every run in ./runs lacking a current analysis)."),
+    as_json: bool = typer.Option(False, "--json", help="Print {\"analyses\": [...]} on stdout and nothing else."),
+) -> None:
+    """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json."""
+    paths = list(run_files) if run_files else _pending_runs(Path("runs"))
+    if not paths and not as_json:
+        console.print("nothing to analyse: every run in runs/ has a current analysis")
+    # read and check every file before writing anything, so bad input leaves no partial work
+    runs = [read_run(p) for p in paths]
+    documents = []
+    failed = []
+    for run in runs:
+        try:
+            analysis = analyze_run(run)
+        except ValueError as exc:
+            raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
+        doc = analysis_document(run, analysis)
+        write_json_atomic(analysis_path(run.path), doc)
+        documents.append(doc)
+        if analysis.failed:
+            failed.append(run.path)
+        if not as_json:
+            _render(run, doc)
+    if as_json:
+        print(json.dumps({"analyses": documents}, indent=2, allow_nan=False))
+    if failed:
+        raise LimitFailed(f"a limit failed in {', '.join(str(p) for p in failed)}")
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:.4g}" if math.isfinite(value) else str(value)
+    return "(see the report)"
+
+
+def _render(run, doc) -> None:
+    status = run.status
+    title = f"{run.path}  [{doc['kind']}]" + ("" if status == "complete" else f"  status: {status}")
+    table = Table(title=title, title_justify="left")
+    for col in ("result", "value", "unit", "95 % interval", "limit", "verdict"):
+        table.add_column(col, justify="right" if col == "value" else "left", no_wrap=col in ("result", "value"))
+    for name, r in doc["results"].items():
+        value = r["value"]
+        if isinstance(value, (list, dict)):
+            continue  # structured results (tables, curves, models) are for the report
+        ci = r.get("ci95")
+        verdict = doc["verdicts"].get(name)
+        limit = ""
+        outcome = ""
+        if verdict:
+            lim = verdict["limit"]
+            limit = " ".join(f"{k} {lim[k]:g}" for k in ("min", "max") if lim.get(k) is not None)
+            style = OUTCOME_STYLE[verdict["outcome"]]
+            outcome = f"[{style}]{verdict['outcome'].upper()}[/]"
+        table.add_row(name, _fmt(value), r["unit"], f"{_fmt(ci[0])} .. {_fmt(ci[1])}" if ci else "", limit, outcome)
+    if "model" in doc["results"]:
+        m = doc["results"]["model"]["value"]
+        table.caption = (f"model: e^(-{m['delay_s']:.5f} s) ({' '.join(f'{c:.5g}' for c in m['num'])}) / "
+                         f"({' '.join(f'{c:.5g}' for c in m['den'])})")
+    console.print(table)
+    for warning in doc["warnings"]:
+        err.print(f"warning: {warning}", markup=False)
+    for note in doc["notes"]:
+        console.print(f"note: {note}", markup=False)
+    console.print(f"wrote {analysis_path(run.path)}", markup=False)
