@@ -1,0 +1,248 @@
+"""Transfer-function estimation, checked on data made by scipy.signal.lsim and the control library."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+from scipy import signal
+
+from coactbench.analysis.sysid import (
+    cutoff_hz,
+    estimate_tf,
+    fit_percent,
+    frequency_response,
+    natural_frequency_and_damping,
+    simulate_tf,
+    zoh_delay_discretise,
+)
+from coactbench.rig import load_rig
+
+from ._synthetic import PAPER_DELAY_S, PAPER_DEN, PAPER_NUM, lsim_held, mls_record, quantise
+
+OTHER_NUM, OTHER_DEN, OTHER_DELAY_S = (50.0, 20000.0), (1.0, 150.0, 25000.0), 0.004
+
+
+def _truth(num, den):
+    wn = math.sqrt(den[2]) / (2 * math.pi)
+    return num[-1] / den[-1], wn, den[1] / (2 * math.sqrt(den[2]))
+
+
+@pytest.fixture(scope="module")
+def paper_estimate():
+    u, y = mls_record()  # bits 4, Δ 20 ms held, ±2.2°, 20 periods, 1 kHz, quantised to 0.022°
+    return estimate_tf(u, y, 1e-3)
+
+
+def test_rig_model_is_the_papers():
+    tf = load_rig().config.usm.transfer_function
+    assert tuple(tf.num) == PAPER_NUM and tuple(tf.den) == PAPER_DEN and tf.delay_s == PAPER_DELAY_S
+
+
+def test_paper_plant_recovered_from_quantised_mls(paper_estimate):
+    est = paper_estimate
+    dc, wn_hz, zeta = _truth(PAPER_NUM, PAPER_DEN)
+    print(f"\npaper plant: dc {100 * (est.dc_gain / dc - 1):+.3f} %, wn {100 * (est.natural_frequency_hz / wn_hz - 1):+.3f} %, "
+          f"zeta {100 * (est.damping_ratio / zeta - 1):+.3f} %, delay {1e3 * (est.delay_s - PAPER_DELAY_S):+.4f} ms, "
+          f"fit {est.fit_percent:.2f} %")
+    assert est.dc_gain == pytest.approx(dc, rel=0.01)
+    assert est.natural_frequency_hz == pytest.approx(wn_hz, rel=0.02)
+    assert est.damping_ratio == pytest.approx(zeta, rel=0.05)
+    assert est.delay_s == pytest.approx(PAPER_DELAY_S, abs=0.5e-3)
+    assert est.den[0] == 1.0 and len(est.den) == 3 and len(est.num) == 2
+    assert est.fit_percent > 95 and est.fit_percent_estimation > 95
+    assert est.n_estimation == est.n_validation == 3000
+    # the -3 dB frequency of the identified model is the rig's ≈ 54 Hz (DESIGN 1: "approximately 50 Hz")
+    assert est.cutoff_hz == pytest.approx(cutoff_hz(PAPER_NUM, PAPER_DEN), rel=0.02)
+
+
+def test_paper_estimate_statistics(paper_estimate):
+    est = paper_estimate
+    assert est.parameter_names == ("den[1]", "den[2]", "num[0]", "num[1]", "delay_s")
+    for name, value in zip(est.parameter_names, est.parameters):
+        lo, hi = est.ci95[name]
+        assert lo < value < hi
+    for name in ("dc_gain", "natural_frequency_hz", "damping_ratio", "cutoff_hz"):
+        assert est.ci95[name][0] < est.ci95[name][1]
+    corr = np.array(est.correlation)
+    assert corr.shape == (5, 5)
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-9)
+    np.testing.assert_allclose(corr, corr.T, atol=1e-12)
+    assert np.all(np.abs(corr) <= 1 + 1e-9)
+
+
+def test_other_plant_with_noise():
+    u, y = mls_record(OTHER_NUM, OTHER_DEN, OTHER_DELAY_S, bits=7, shift_period_s=0.005, periods=6,
+                      noise_deg=0.02, seed=3)
+    est = estimate_tf(u, y, 1e-3)
+    dc, wn_hz, zeta = _truth(OTHER_NUM, OTHER_DEN)
+    print(f"\nother plant: dc {100 * (est.dc_gain / dc - 1):+.3f} %, wn {100 * (est.natural_frequency_hz / wn_hz - 1):+.3f} %, "
+          f"zeta {100 * (est.damping_ratio / zeta - 1):+.3f} %, delay {1e3 * (est.delay_s - OTHER_DELAY_S):+.4f} ms")
+    assert est.dc_gain == pytest.approx(dc, rel=0.01)
+    assert est.natural_frequency_hz == pytest.approx(wn_hz, rel=0.02)
+    assert est.damping_ratio == pytest.approx(zeta, rel=0.05)
+    assert est.delay_s == pytest.approx(OTHER_DELAY_S, abs=0.5e-3)
+    # with white noise dominating, the 95 % intervals cover the truth
+    truth = dict(zip(est.parameter_names, (*OTHER_DEN[1:], *OTHER_NUM, OTHER_DELAY_S)))
+    for name, value in truth.items():
+        lo, hi = est.ci95[name]
+        assert lo <= value <= hi, name
+
+
+def test_paper_mls_at_20ms_through_other_plant_with_noise():
+    """The brief's MLS (Δ 20 ms) on a plant unlike the paper's, with noise: still within tolerance."""
+    u, y = mls_record(OTHER_NUM, OTHER_DEN, OTHER_DELAY_S, noise_deg=0.01, seed=1)
+    est = estimate_tf(u, y, 1e-3)
+    dc, wn_hz, zeta = _truth(OTHER_NUM, OTHER_DEN)
+    assert est.dc_gain == pytest.approx(dc, rel=0.01)
+    assert est.natural_frequency_hz == pytest.approx(wn_hz, rel=0.02)
+    assert est.damping_ratio == pytest.approx(zeta, rel=0.05)
+    assert est.delay_s == pytest.approx(OTHER_DELAY_S, abs=0.5e-3)
+
+
+def test_100_hz_sampling_makes_zero_and_delay_collinear():
+    """DESIGN 8: at 100 Hz the zero and the delay of the paper's model correlate ≈ 0.997."""
+    u, y = mls_record(sample_hz=100.0, fine=100)
+    est = estimate_tf(u, y, 1e-2)
+    names = est.parameter_names
+    corr = est.correlation[names.index("num[0]")][names.index("delay_s")]
+    assert corr == pytest.approx(0.997, abs=0.002)
+    assert any("num[0] and delay_s" in w and "fix the delay" in w for w in est.warnings)
+    assert est.delay_s == pytest.approx(PAPER_DELAY_S, abs=0.5e-3)
+
+
+def test_fixed_delay():
+    u, y = mls_record()
+    est = estimate_tf(u, y, 1e-3, delay_s=0.007)
+    assert est.delay_fixed and est.delay_s == 0.007
+    assert "delay_s" not in est.parameter_names
+    assert est.dc_gain == pytest.approx(PAPER_NUM[1] / PAPER_DEN[2], rel=0.01)
+
+
+def test_offset_is_removed_from_the_first_sample():
+    u, y = mls_record()
+    shifted = estimate_tf(u + 10.0, y + 10.0, 1e-3)
+    assert shifted.offset_deg == pytest.approx(10.0)
+    assert shifted.dc_gain == pytest.approx(PAPER_NUM[1] / PAPER_DEN[2], rel=0.01)
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+def test_simulate_tf_matches_control_library_for_whole_sample_delay():
+    rng = np.random.default_rng(0)
+    u = np.repeat(rng.choice([-1.0, 1.0], 200), 5)
+    ts = 1e-3
+    mine = simulate_tf(PAPER_NUM, PAPER_DEN, 0.007, u, ts)
+    plant = control.sample_system(control.tf(list(PAPER_NUM), list(PAPER_DEN)), ts, method="zoh")
+    _, theirs = control.forced_response(plant, np.arange(u.size) * ts, u)
+    theirs = np.concatenate((np.zeros(7), theirs[:-7]))
+    np.testing.assert_allclose(mine, theirs, atol=1e-10)
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.0003, 0.0071, 0.0125])
+@pytest.mark.parametrize("num, den", [(PAPER_NUM, PAPER_DEN), ((2.0, 1.0, 900.0), (1.0, 30.0, 900.0)), ((5.0,), (1.0, 5.0))])
+def test_simulate_tf_sub_sample_delay_matches_fine_lsim(num, den, delay_s):
+    """Exact ZOH with sub-sample delay vs lsim on a grid 1000 times finer (biproper case included)."""
+    ts, fine = 1e-3, 1000
+    rng = np.random.default_rng(1)
+    u = np.repeat(rng.normal(size=20), 3)
+    u_fine = np.repeat(u, fine)
+    y_fine = lsim_held(num, den, round(delay_s * ts ** -1 * fine) / fine * ts, u_fine, ts / fine)
+    y_ref = y_fine[::fine]
+    mine = simulate_tf(num, den, delay_s, u, ts)
+    np.testing.assert_allclose(mine, y_ref, atol=1e-9 * max(1.0, np.abs(y_ref).max()))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    wn=st.floats(5.0, 500.0), zeta=st.floats(0.1, 2.0), gain=st.floats(0.1, 3.0),
+    delay_samples=st.floats(0.0, 8.0),
+)
+def test_simulated_output_of_the_true_model_fits_100_percent(wn, zeta, gain, delay_samples):
+    ts = 1e-3
+    num, den = (gain * wn**2,), (1.0, 2 * zeta * wn, wn**2)
+    u = np.repeat(np.random.default_rng(2).choice([-1.0, 1.0], 60), 10)
+    y = simulate_tf(num, den, delay_samples * ts, u, ts)
+    assert fit_percent(y, y) == 100.0
+    assert fit_percent(y, np.full_like(y, y.mean())) == pytest.approx(0.0, abs=1e-9)
+
+
+@given(arrays(np.float64, st.integers(2, 50), elements=st.floats(-1e3, 1e3)), st.floats(-1e3, 1e3))
+def test_fit_percent_is_offset_invariant_and_at_most_100(y, offset):
+    model = y[::-1].copy()
+    if np.ptp(y) < 1e-6:
+        return
+    assert fit_percent(y, model) <= 100.0
+    assert fit_percent(y + offset, model + offset) == pytest.approx(fit_percent(y, model), abs=1e-6)
+
+
+def test_fit_percent_definition():
+    y = np.array([0.0, 1.0, 2.0, 3.0])
+    y_hat = np.array([0.0, 1.0, 2.0, 2.0])
+    # 100·(1 - ‖y - ŷ‖/‖y - ȳ‖) = 100·(1 - 1/√5)
+    assert fit_percent(y, y_hat) == pytest.approx(100 * (1 - 1 / math.sqrt(5)))
+
+
+def test_zoh_discretisation_matches_scipy():
+    b, a = zoh_delay_discretise(PAPER_NUM, PAPER_DEN, 0.0, 1e-3)
+    bd, ad, _ = signal.cont2discrete((PAPER_NUM, PAPER_DEN), 1e-3, method="zoh")
+    np.testing.assert_allclose(b[:3], np.ravel(bd), atol=1e-12)
+    np.testing.assert_allclose(a, ad, atol=1e-12)
+
+
+# --------------------------------------------------------------------------- model properties
+
+
+def test_paper_model_properties_from_control_library():
+    plant = control.tf(list(PAPER_NUM), list(PAPER_DEN))
+    wn, zeta, _ = control.damp(plant, doprint=False)
+    wn_hz, z = natural_frequency_and_damping(PAPER_DEN)
+    assert wn_hz == pytest.approx(wn[0] / (2 * math.pi), rel=1e-9)
+    assert z == pytest.approx(zeta[0], rel=1e-9)
+    # the half-power frequency relative to DC (control's default dbdrop is -3.000 dB, not 1/√2)
+    bw_rad_s = control.bandwidth(plant, dbdrop=20 * math.log10(1 / math.sqrt(2)))
+    assert cutoff_hz(PAPER_NUM, PAPER_DEN) == pytest.approx(bw_rad_s / (2 * math.pi), rel=1e-4)
+    assert cutoff_hz(PAPER_NUM, PAPER_DEN) == pytest.approx(53.9, abs=0.05)
+    assert natural_frequency_and_damping((1.0, 2.0, 3.0, 4.0)) == (None, None)
+
+
+# --------------------------------------------------------------------------- frequency response
+
+
+def test_frequency_response_matches_the_discrete_plant():
+    ts = 1e-3
+    rng = np.random.default_rng(4)
+    u = np.repeat(rng.choice([-2.2, 2.2], 30000), 2)  # broadband: a new value every 2 ms
+    y = quantise(simulate_tf(PAPER_NUM, PAPER_DEN, PAPER_DELAY_S, u, ts))
+    fr = frequency_response(u, y, ts, nperseg=1024)
+    plant = control.sample_system(control.tf(list(PAPER_NUM), list(PAPER_DEN)), ts, method="zoh")
+    band = (fr.frequency_hz > 1) & (fr.frequency_hz < 100)
+    assert np.all(fr.coherence[band] > 0.99)
+    response = plant(np.exp(2j * np.pi * fr.frequency_hz[band] * ts)) * np.exp(-2j * np.pi * fr.frequency_hz[band] * PAPER_DELAY_S)
+    np.testing.assert_allclose(fr.magnitude[band], np.abs(response), rtol=0.02)
+    phase_error = np.angle(np.exp(1j * (np.radians(fr.phase_deg[band]) - np.angle(response))))
+    assert np.max(np.abs(np.degrees(phase_error))) < 2.0
+    np.testing.assert_allclose(fr.magnitude_db, 20 * np.log10(fr.magnitude))
+
+
+# --------------------------------------------------------------------------- input checks
+
+
+def test_bad_inputs():
+    u, y = mls_record(periods=2)
+    with pytest.raises(ValueError):
+        estimate_tf(u, y[:-1], 1e-3)
+    with pytest.raises(ValueError):
+        estimate_tf(np.zeros_like(u), y, 1e-3)
+    with pytest.raises(ValueError):
+        estimate_tf(u, y, 1e-3, estimation_fraction=0.0)
+    with pytest.raises(ValueError):
+        estimate_tf(u, y, 1e-3, n_poles=1, n_zeros=2)
+    with pytest.raises(ValueError):
+        simulate_tf((1.0, 2.0, 3.0), (1.0, 2.0), 0.0, u, 1e-3)
