@@ -1,0 +1,195 @@
+"""Bring logs from other tools (MATLAB exports, old lab scripts) in as run files (device=import).
+
+The CSV has a header row. The canonical column names are `t` (s), `command`, `constraint`, `link` (deg),
+`force_x`, `force_y`, `force_z` (N); `SRC=DST` mappings rename columns first. Columns a kind does
+not need may be absent (they are recorded as 0 and the run's events say so). Everything is
+checked before the run file is created, so a bad file leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .errors import InputError
+from .protocol import LoadedProtocol, load_protocol, protocol_from_text
+from .protocols import TEMPLATES
+from .rig import Rig
+from .storage import MODE_EXCITATION, MODE_FREE, RunWriter
+
+CANONICAL = ("t", "command", "constraint", "link", "force_x", "force_y", "force_z")
+UNITS = {"t": "s", "command": "deg", "constraint": "deg", "link": "deg", "force_x": "N", "force_y": "N", "force_z": "N"}
+# what each kind's analysis reads (the force axis is the rig's, added below)
+NEEDS = {
+    "step": ("t", "command", "constraint"),
+    "mls": ("t", "command", "constraint"),
+    "free_space": ("t", "link"),
+    "clearance_sweep": ("t", "link", "constraint"),
+    "virtual_wall": ("t", "link"),
+}
+FORCE_KINDS = ("free_space", "virtual_wall")
+MIN_ROWS = 20
+
+
+@dataclass(frozen=True)
+class ImportedData:
+    columns: dict[str, np.ndarray]
+    absent: tuple[str, ...]
+    ignored: tuple[str, ...]
+    sample_hz: float
+    csv_sha256: str
+
+
+def parse_mapping(items: list[str]) -> dict[str, str]:
+    """`SRC=DST` pairs: DST must be a canonical column name."""
+    mapping: dict[str, str] = {}
+    for item in items:
+        src, sep, dst = item.partition("=")
+        src, dst = src.strip(), dst.strip()
+        if not sep or not src or not dst:
+            raise InputError(f"--map {item!r}: expected SRC=DST, e.g. --map time_s=t")
+        if dst not in CANONICAL:
+            raise InputError(f"--map {item!r}: {dst!r} is not a column coactbench knows; use one of {', '.join(CANONICAL)}")
+        if src in mapping:
+            raise InputError(f"--map {item!r}: column {src!r} is mapped twice")
+        mapping[src] = dst
+    return mapping
+
+
+def read_csv(path: Path, kind: str, mapping: dict[str, str], force_axis: str) -> ImportedData:
+    """Read and check the CSV for a kind; every problem names the file, the line and the column."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it ({exc.strerror or exc.__class__.__name__})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a text file (it is not UTF-8)") from None
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or not any(cell.strip() for cell in rows[0]):
+        raise InputError(f"{path}:1: header: the file is empty; expected a header row such as t,command,constraint")
+    header = [cell.strip() for cell in rows[0]]
+    for src in mapping:
+        if src not in header:
+            raise InputError(f"{path}:1: header: --map names column {src!r}, which the file does not have "
+                             f"(it has {', '.join(header)})")
+    names = [mapping.get(h, h) for h in header]
+    seen: dict[str, int] = {}
+    for i, name in enumerate(names):
+        if name in seen and name in CANONICAL:
+            raise InputError(f"{path}:1: {name}: two columns are called {name!r} (columns {seen[name] + 1} and {i + 1})")
+        seen[name] = i
+    needed = list(NEEDS[kind]) + ([f"force_{force_axis}"] if kind in FORCE_KINDS else [])
+    missing = [n for n in needed if n not in seen]
+    if missing:
+        raise InputError(f"{path}:1: {missing[0]}: the {kind} analysis needs column(s) {', '.join(missing)}; "
+                         f"the header has {', '.join(header)} (rename with --map SRC={missing[0]})")
+    data = [r for r in rows[1:] if any(cell.strip() for cell in r)]
+    if len(data) < MIN_ROWS:
+        raise InputError(f"{path}:{len(rows)}: t: {len(data)} data rows; at least {MIN_ROWS} are needed")
+    columns: dict[str, np.ndarray] = {}
+    line_of = [i + 2 for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
+    for name in CANONICAL:
+        if name not in seen:
+            continue
+        j = seen[name]
+        values = np.empty(len(data))
+        for k, row in enumerate(data):
+            cell = row[j].strip() if j < len(row) else ""
+            try:
+                value = float(cell)
+            except ValueError:
+                what = "is empty" if not cell else f"is not a number ({cell!r})"
+                raise InputError(f"{path}:{line_of[k]}: {name}: {what}") from None
+            if not math.isfinite(value):
+                raise InputError(f"{path}:{line_of[k]}: {name}: {cell!r} is not a finite number")
+            values[k] = value
+        columns[name] = values
+    t = columns["t"]
+    dt = np.diff(t)
+    bad = np.nonzero(dt <= 0)[0]
+    if bad.size:
+        k = int(bad[0]) + 1
+        raise InputError(f"{path}:{line_of[k]}: t: time does not increase ({t[k - 1]:g} s, then {t[k]:g} s)")
+    step = float(np.median(dt))
+    uneven = np.nonzero(np.abs(dt - step) > 0.05 * step)[0]
+    if uneven.size:
+        k = int(uneven[0]) + 1
+        raise InputError(f"{path}:{line_of[k]}: t: samples must be evenly spaced (step {step:g} s, "
+                         f"but {dt[k - 1]:g} s here); resample the data first")
+    absent = tuple(n for n in CANONICAL if n not in columns)
+    ignored = tuple(h for h, n in zip(header, names) if n not in CANONICAL)
+    for name in absent:
+        columns[name] = np.zeros(len(data))
+    return ImportedData(columns, absent, ignored, 1.0 / step, hashlib.sha256(raw).hexdigest())
+
+
+def generated_protocol(kind: str, name: str, sample_hz: float, rig: Rig, source: str) -> LoadedProtocol:
+    """A protocol for imported data: the kind's template with the data's rates and no limits."""
+    text = resources.files("coactbench.protocols").joinpath(TEMPLATES[kind]).read_text(encoding="utf-8")
+    data = yaml.safe_load(text)
+    max_hz = rig.config.usm.command_hz_max
+    data.update(name=name, description=f"imported from {source}", sample_hz=sample_hz,
+                command_hz=sample_hz / math.ceil(sample_hz / max_hz - 1e-9), settle_s=0.0)
+    data.pop("limits", None)
+    return protocol_from_text(yaml.safe_dump(data, sort_keys=False), rig.config, f"<protocol for {source}>")
+
+
+def import_csv(csv_path: Path, kind: str, out: Path, rig: Rig, *, mapping: dict[str, str],
+               protocol_path: Path | None = None, operator: str = "") -> Path:
+    """Check the CSV and write it as a run file; returns the run file's path."""
+    if kind not in TEMPLATES:
+        raise InputError(f"--kind: {kind!r} is not a kind; use one of {', '.join(TEMPLATES)}")
+    out = Path(out)
+    if out.exists():
+        raise InputError(f"{out}: the run file already exists; run files are never overwritten")
+    imported = read_csv(csv_path, kind, mapping, rig.config.force_sensor.axis)
+    name = "".join(c if c.isalnum() or c in "-_" else "-" for c in Path(csv_path).stem.lower())[:64] or "imported"
+    if protocol_path is not None:
+        loaded = load_protocol(protocol_path, rig.config)
+        if loaded.model.kind != kind:
+            raise InputError(f"{protocol_path}: kind: the protocol is {loaded.model.kind}, but --kind is {kind}")
+        if abs(loaded.model.sample_hz - imported.sample_hz) > 0.01 * imported.sample_hz:
+            raise InputError(f"{protocol_path}: sample_hz: the protocol says {loaded.model.sample_hz:g} Hz, "
+                             f"the data are sampled at {imported.sample_hz:.6g} Hz")
+    else:
+        loaded = generated_protocol(kind, name, round(imported.sample_hz, 6), rig, Path(csv_path).name)
+    c = imported.columns
+    n = c["t"].size
+    mode = np.full(n, MODE_EXCITATION if kind in ("step", "mls") else MODE_FREE, dtype=np.uint8)
+    writer = RunWriter(
+        out,
+        attrs={"kind": kind, "name": loaded.model.name, "device": "import", "operator": operator,
+               "rig_id": rig.config.rig_id, "seed": 0, "protocol_sha256": loaded.sha256,
+               "sample_hz": loaded.model.sample_hz, "command_hz": loaded.model.command_hz,
+               "source_file": Path(csv_path).name, "source_sha256": imported.csv_sha256},
+        protocol_yaml=loaded.text,
+        rig_yaml=rig.resolved_yaml(),
+        chunk_rows=max(1024, min(n, 1 << 16)),
+    )
+    try:
+        writer.event(0.0, "info", f"imported from {Path(csv_path).name} (sha256 {imported.csv_sha256[:16]}...)"
+                     + (f" with {', '.join(f'{k}={v}' for k, v in mapping.items())}" if mapping else ""))
+        if imported.absent:
+            writer.event(0.0, "info", f"absent in the CSV, recorded as 0: {', '.join(imported.absent)}")
+        if imported.ignored:
+            writer.event(0.0, "info", f"columns not imported: {', '.join(imported.ignored)}")
+        t0 = float(c["t"][0])
+        force = np.column_stack([c["force_x"], c["force_y"], c["force_z"]])
+        for k in range(n):
+            writer.append(float(c["t"][k] - t0), float(c["command"][k]), float(c["constraint"][k]),
+                          float(c["link"][k]), (force[k, 0], force[k, 1], force[k, 2]), int(mode[k]), 0.0)
+    except BaseException:
+        writer.close("failed", "the import was interrupted")
+        raise
+    writer.close("complete", "")
+    return out
