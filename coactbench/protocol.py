@@ -23,6 +23,22 @@ from .yamlio import LoadedYaml, _dotted, load_model, parse_yaml_text, read_yaml_
 
 KINDS = ("step", "mls", "free_space", "clearance_sweep", "virtual_wall")
 
+# the numeric results each kind's analysis reports (DESIGN 3.4): what `limits` may name
+RESULT_NAMES: dict[str, tuple[str, ...]] = {
+    "step": ("delay_s", "rise_time_s", "settling_time_s", "overshoot_percent", "steady_state_error_percent",
+             "steady_state_error_deg"),
+    "mls": ("fit_percent", "fit_percent_estimation", "dc_gain", "natural_frequency_hz", "damping_ratio",
+            "cutoff_hz", "delay_s"),
+    "free_space": ("back_driving_force_max_n", "back_driving_force_rms_n", "back_driving_force_p95_n",
+                   "coulomb_friction_n", "viscous_damping_n_s_per_m", "apparent_mass_kg", "contacts"),
+    "clearance_sweep": ("clearance_slope", "clearance_intercept_deg", "r_squared", "model_slope",
+                        "model_slope_paper", "slope_error_percent", "collision_amplitude_deg",
+                        "predicted_collision_amplitude_deg"),
+    "virtual_wall": ("zero_penetration_force_n", "stiffness_resolution_bound_n_per_mm",
+                     "stiffness_regression_n_per_mm", "breakthrough_force_n", "max_penetration_mm",
+                     "placement_error_deg"),
+}
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -289,6 +305,10 @@ def physics_problems(model, rig: RigConfig, doc: LoadedYaml) -> tuple[list[str],
     def at(path: tuple, text: str) -> str:
         return f"{doc.source}:{doc.line_of(path)}: {_dotted(path)}: {text}"
 
+    for name in model.limits:
+        if name not in RESULT_NAMES[model.kind]:
+            errors.append(at(("limits", name), f"{model.kind} has no result called {name!r}; it reports "
+                             + ", ".join(RESULT_NAMES[model.kind])))
     if model.command_hz > rig.usm.command_hz_max:
         errors.append(at(("command_hz",), f"{model.command_hz:g} Hz exceeds the driver's maximum of {rig.usm.command_hz_max:g} Hz"))
     if isinstance(model, MlsProtocol):

@@ -57,6 +57,7 @@ CASES: dict[str, tuple[str, list[tuple[int, str, str]]]] = {
     "operator_speed_over_rig.yaml": ("builtin", [(7, "operator.max_speed_rpm", "exceeds the rig's 120 rpm")]),
     "limit_min_above_max.yaml": ("builtin", [(9, "limits.fit_percent.max", "below min (90)")]),
     "limit_without_bound.yaml": ("builtin", [(7, "limits.delay_s", "needs min, max or both")]),
+    "limit_unknown_result.yaml": ("builtin", [(6, "limits.stifness_n_per_mm", "has no result called")]),
     "sweep_stop_below_start.yaml": ("builtin", [(7, "amplitudes_deg.stop", "below start (40)")]),
     "sweep_too_fast.yaml": ("builtin", [(5, "frequency_hz", "above the rig's 720 deg/s")]),
     "step_amplitude_outside_range.yaml": ("builtin", [(6, "amplitudes_deg[1]", "outside the link range")]),
