@@ -1,0 +1,135 @@
+"""`analyze` on real run files: numbers against the rig's T(s), the simulator's truth, and
+data made by independent code (scipy.signal.lsim) brought in with `import`."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from coactbench.analysis.sysid import fit_percent
+from coactbench.cli import main
+from coactbench.storage import analysis_path, read_run
+
+PAPER = {"num": [179.2, 41386.0], "den": [1.0, 240.4, 43170.0], "delay_s": 0.007}
+
+
+def _second_order(tf):
+    wn = math.sqrt(tf["den"][2])
+    return tf["num"][-1] / tf["den"][-1], wn / (2 * math.pi), tf["den"][1] / (2 * wn)
+
+
+def _check_model(results, tf):
+    gain, fn_hz, zeta = _second_order(tf)
+    assert results["dc_gain"]["value"] == pytest.approx(gain, rel=0.01)
+    assert results["natural_frequency_hz"]["value"] == pytest.approx(fn_hz, rel=0.02)
+    assert results["damping_ratio"]["value"] == pytest.approx(zeta, rel=0.05)
+    assert results["delay_s"]["value"] == pytest.approx(tf["delay_s"], abs=0.0005)
+    lo, hi = results["dc_gain"]["ci95"]
+    assert lo < results["dc_gain"]["value"] < hi
+
+
+def test_mls_run_recovers_the_rigs_transfer_function(example_run, capsys):
+    path = example_run("mls")
+    assert main(["analyze", str(path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)["analyses"][0]
+    assert doc == json.loads(analysis_path(path).read_text())
+    results = doc["results"]
+    _check_model(results, PAPER)
+    # the best any model can do on these data: the noise-free plant output of /truth
+    run = read_run(path)
+    n_est = results["estimation_samples"]["value"]
+    start = int(round(results["excitation_start_s"]["value"] * 1000))
+    y = run.samples["constraint"][start:]
+    truth = run.truth["constraint"][start:]
+    best = fit_percent(y[n_est:], truth[n_est:])
+    assert results["fit_percent"]["value"] >= best - 1.0
+    assert doc["verdicts"]["fit_percent"]["outcome"] == "pass"
+    assert doc["samples_sha256"] == run.attrs["samples_sha256"]
+
+
+def _lsim_csv(tmp_path, tf, seed=4, ts=1e-3, noise_deg=0.01, res_deg=0.022):
+    """MLS data through a plant with scipy.signal.lsim: held command, delay, quantised, noisy."""
+    from coactbench.analysis.signals import mls_sequence
+
+    rng = np.random.default_rng(seed)
+    seq = np.tile(mls_sequence(5), 8) * 2.0
+    hold = 12  # samples per shift (12 ms)
+    u = np.repeat(seq, hold)
+    fine = 10
+    t_fine = np.arange(u.size * fine) * ts / fine
+    u_fine = np.repeat(u, fine)
+    d = int(round(tf["delay_s"] / (ts / fine)))
+    u_del = np.concatenate([np.zeros(d), u_fine[:-d]])
+    _, y_fine, _ = signal.lsim(signal.lti(tf["num"], tf["den"]), u_del, t_fine)
+    y_true = y_fine[::fine]
+    y = np.round((y_true + rng.normal(0, noise_deg, y_true.size)) / res_deg) * res_deg
+    t = np.arange(u.size) * ts
+    path = tmp_path / "legacy_log.csv"
+    with path.open("w") as f:
+        f.write("time [s],setpoint,usm_angle,comment\n")
+        for row in zip(t, u, y):
+            f.write(f"{row[0]:.6f},{row[1]:.6f},{row[2]:.6f},x\n")
+    return path, y, y_true
+
+
+def test_imported_lsim_data_of_another_plant(tmp_path, capsys):
+    other = {"num": [50.0, 20000.0], "den": [1.0, 150.0, 25000.0], "delay_s": 0.004}
+    csv_path, y, y_true = _lsim_csv(tmp_path, other)
+    out = tmp_path / "imported.h5"
+    assert main(["import", str(csv_path), "--kind", "mls", "--map", "time [s]=t", "--map", "setpoint=command",
+                 "--map", "usm_angle=constraint", "-o", str(out)]) == 0
+    run = read_run(out)
+    assert run.attrs["device"] == "import" and run.attrs["kind"] == "mls"
+    np.testing.assert_allclose(run.samples["constraint"], y)
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)["analyses"][0]["results"]
+    _check_model(results, other)
+    n_est = results["estimation_samples"]["value"]
+    best = fit_percent(y[n_est:], y_true[n_est:])
+    assert results["fit_percent"]["value"] >= best - 1.0
+
+
+@pytest.mark.parametrize("body, line, field, what", [
+    ("t,command,constraint\n0,0,0\n0.001,1,x\n", 3, "constraint", "is not a number"),
+    ("t,command,constraint\n0,0,0\n0.001,nan,0\n", 3, "command", "not a finite number"),
+    ("t,command,constraint\n0,0,0\n0.001,1,\n", 3, "constraint", "is empty"),
+    ("t,command\n0,0\n0.001,1\n", 1, "constraint", "needs column"),
+    ("t,command,constraint,constraint\n0,0,0,0\n", 1, "constraint", "two columns"),
+    ("", 1, "header", "empty"),
+])
+def test_bad_csv_is_one_clear_error_and_writes_nothing(tmp_path, capsys, body, line, field, what):
+    # enough good rows after the bad one that the row count is not what fails
+    width = body.split("\n")[0].count(",")
+    rows = body + "".join(f"{0.002 + i * 0.001:.3f}" + ",0" * width + "\n" for i in range(30)) if body else ""
+    csv_path = tmp_path / "bad.csv"
+    csv_path.write_text(rows)
+    out = tmp_path / "bad.h5"
+    assert main(["import", str(csv_path), "--kind", "mls", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert err.startswith(f"error: {csv_path}:{line}: {field}: ") and what in err, err
+    assert not out.exists()
+
+
+def test_non_monotonic_time_is_named_by_line(tmp_path, capsys):
+    lines = ["t,command,constraint"] + [f"{i * 0.001:.3f},0,0" for i in range(30)]
+    lines[12] = "0.005,0,0"
+    csv_path = tmp_path / "time.csv"
+    csv_path.write_text("\n".join(lines) + "\n")
+    assert main(["import", str(csv_path), "--kind", "step", "-o", str(tmp_path / "x.h5")]) == 2
+    err = capsys.readouterr().err
+    assert f"{csv_path}:13: t: time does not increase" in err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_unreadable_or_foreign_run_file_exits_2(tmp_path, capsys):
+    bogus = tmp_path / "bogus.h5"
+    bogus.write_text("not hdf5")
+    assert main(["analyze", str(bogus)]) == 2
+    assert "not a readable HDF5 file" in capsys.readouterr().err
+    assert not analysis_path(bogus).exists()
