@@ -1,0 +1,46 @@
+"""`coactbench report`: render analysed runs into one self-contained HTML file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+from ..errors import InputError, LimitFailed
+
+console = Console(highlight=False)
+err = Console(stderr=True, highlight=False, soft_wrap=True)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("report")(report)
+
+
+def report(
+    run_files: list[Path] = typer.Argument(None, metavar="[RUN.h5 ...]",
+                                           help="Analysed run files (default: every analysed run in ./runs)."),
+    output: Path = typer.Option(None, "-o", "--output", metavar="report.html",
+                                help="The HTML file to write (default: report.html, or runs/report.html "
+                                     "when no run is given)."),
+) -> None:
+    """Write one HTML report (figures inline, no network needed) of analysed runs; exit 3 if a limit failed."""
+    from ..report import analysed_runs_in, write_report  # matplotlib is slow to import: only when needed
+
+    if run_files:
+        paths = list(run_files)
+        out = output or Path("report.html")
+    else:
+        folder = Path("runs")
+        paths, skipped = analysed_runs_in(folder)
+        if not paths:
+            raise InputError(f"{folder}: no run there has a current analysis; run `coactbench analyze` first")
+        for path in skipped:
+            err.print(f"note: {path} left out: it has no current analysis (run `coactbench analyze`)", markup=False)
+        out = output or folder / "report.html"
+    written = write_report(paths, out)
+    console.print(f"wrote {written.path} ({written.runs} run{'s' if written.runs != 1 else ''}, "
+                  f"{written.size_bytes / 1e6:.2f} MB)", markup=False)
+    if written.failed_runs:
+        raise LimitFailed(f"a limit failed in {', '.join(str(p) for p in written.failed_runs)} "
+                          f"(the report {written.path} was written)")

@@ -1,0 +1,427 @@
+"""Gather analysed runs and render them into one self-contained HTML page.
+
+`load_report_run` pairs a run file with its analysis file and refuses a run whose analysis
+is missing or was made from other samples. `render_report` turns a list of them into HTML
+(jinja2, autoescaped: operator names, descriptions, event messages and reasons are text,
+never markup); only the SVG figures, which this package draws, are inserted as markup.
+`write_report` does both and writes the file.
+
+Everything on the page is a function of the run and analysis files except the creation time,
+so the same inputs give the same page byte for byte apart from that one line.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from jinja2 import Environment, PackageLoader, StrictUndefined
+from markupsafe import Markup
+
+from .. import __version__
+from ..errors import InputError
+from ..storage import RunData, analysis_path, read_run
+from .figures import FigureContext, FigureSvg, figures_for
+from .paper import PAPER_TF, paper_value
+
+ANALYSIS_FORMAT = "coactbench.analysis"
+MAX_EVENTS = 200
+COMPLETE = "complete"
+OUTCOMES = ("pass", "marginal", "fail")
+
+
+@dataclass
+class ReportRun:
+    """A run file and its current analysis."""
+
+    path: Path
+    run: RunData
+    analysis: dict[str, Any]
+
+    @property
+    def failed(self) -> bool:
+        return any(v.get("outcome") == "fail" for v in self.verdicts.values())
+
+    @property
+    def verdicts(self) -> dict[str, dict[str, Any]]:
+        verdicts = self.analysis.get("verdicts")
+        return verdicts if isinstance(verdicts, dict) else {}
+
+
+@dataclass(frozen=True)
+class ReportWritten:
+    path: Path
+    size_bytes: int
+    seconds: float
+    runs: int
+    failed_runs: tuple[Path, ...] = field(default_factory=tuple)
+
+
+# ----------------------------------------------------------------------------- loading
+
+
+def run_samples_sha256(run: RunData) -> str:
+    return str(run.attrs.get("samples_sha256") or run.computed_samples_sha256())
+
+
+def read_analysis(run_path: Path) -> dict[str, Any] | None:
+    """The analysis file beside the run, parsed; None when there is none. A broken one is an InputError."""
+    target = analysis_path(run_path)
+    if not target.exists():
+        return None
+    try:
+        doc = json.loads(target.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"{target}: not a readable analysis file ({exc}); run `coactbench analyze {run_path}` again")
+    if not isinstance(doc, dict) or doc.get("format") != ANALYSIS_FORMAT or not isinstance(doc.get("results"), dict):
+        raise InputError(f"{target}: not a coactbench analysis file; run `coactbench analyze {run_path}` again")
+    return doc
+
+
+def load_report_run(run_path: Path | str) -> ReportRun:
+    """A run with its current analysis; InputError (one line) when the analysis is missing or stale."""
+    run_path = Path(run_path)
+    run = read_run(run_path)
+    doc = read_analysis(run_path)
+    if doc is None:
+        raise InputError(f"{run_path}: the run has no analysis yet; run `coactbench analyze {run_path}` first")
+    if doc.get("samples_sha256") != run_samples_sha256(run):
+        raise InputError(f"{run_path}: its analysis file {analysis_path(run_path).name} was made from other samples "
+                         f"(samples_sha256 differs); run `coactbench analyze {run_path}` first")
+    return ReportRun(run_path, run, doc)
+
+
+def analysed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
+    """The runs in folder with a current analysis, and those without (missing, stale or unreadable)."""
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
+    good, other = [], []
+    for path in sorted(folder.glob("*.h5")):
+        try:
+            doc = read_analysis(path)
+            current = doc is not None and doc.get("samples_sha256") == run_samples_sha256(read_run(path, with_truth=False))
+        except InputError:
+            current = False
+        (good if current else other).append(path)
+    return good, other
+
+
+# ----------------------------------------------------------------------------- formatting
+
+
+def fmt_number(value: Any, digits: int = 4) -> str:
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if not math.isfinite(v):
+            return str(v)
+        if v == 0:
+            return "0"
+        text = f"{v:.{digits}g}"
+        if "e" in text:
+            mantissa, exponent = text.split("e")
+            text = f"{mantissa}×10^{int(exponent)}"
+        return text.replace("-", "−")
+    return str(value)
+
+
+def _poly(coefficients: list[float]) -> str:
+    n = len(coefficients) - 1
+    terms = []
+    for k, c in enumerate(coefficients):
+        power = n - k
+        if c == 0:
+            continue
+        mag = fmt_number(abs(float(c)), 5)
+        s_part = "" if power == 0 else ("s" if power == 1 else f"s{'²³⁴⁵⁶⁷⁸⁹'[power - 2] if power < 10 else '^' + str(power)}")
+        coef = "" if (power > 0 and mag == "1") else mag
+        term = (coef + (" " if coef and s_part else "") + s_part) or "1"
+        sign = "−" if c < 0 else "+"
+        terms.append((sign, term))
+    if not terms:
+        return "0"
+    first_sign, first = terms[0]
+    text = ("−" if first_sign == "−" else "") + first
+    for sign, term in terms[1:]:
+        text += f" {sign} {term}"
+    return text
+
+
+def model_text(model: dict[str, Any]) -> str:
+    """e^(−τs)·(num)/(den), as the paper writes Eq. 3."""
+    try:
+        num, den = [float(c) for c in model["num"]], [float(c) for c in model["den"]]
+        delay = float(model.get("delay_s") or 0.0)
+    except (KeyError, TypeError, ValueError):
+        return "—"
+    head = f"e^(−{fmt_number(delay, 4)} s)·" if delay else ""
+    return f"{head}({_poly(num)}) / ({_poly(den)})"
+
+
+def limit_text(limit: dict[str, Any] | None) -> str:
+    if not isinstance(limit, dict):
+        return ""
+    lo, hi, band = limit.get("min"), limit.get("max"), limit.get("marginal")
+    if lo is not None and hi is not None:
+        text = f"{fmt_number(lo)} … {fmt_number(hi)}"
+    elif lo is not None:
+        text = f"≥ {fmt_number(lo)}"
+    elif hi is not None:
+        text = f"≤ {fmt_number(hi)}"
+    else:
+        text = ""
+    if band:
+        text += f" (marginal within {fmt_number(band)})"
+    return text
+
+
+def _structured_text(name: str, value: Any) -> str:
+    if name == "model" and isinstance(value, dict):
+        return model_text(value)
+    if isinstance(value, list):
+        return f"{len(value)} rows (table below)"
+    if isinstance(value, dict):
+        if name == "frequency_response":
+            return f"{len(value.get('freq_hz') or [])} frequencies (Bode diagram below)"
+        return "(below)"
+    return str(value)
+
+
+@dataclass(frozen=True)
+class ResultRow:
+    name: str
+    value: str
+    unit: str
+    ci95: str
+    limit: str
+    outcome: str  # "" when no limit
+    why: str
+    paper: str
+    paper_where: str
+    paper_note: str
+    structured: bool
+
+
+def result_rows(kind: str, results: dict[str, Any], verdicts: dict[str, Any]) -> list[ResultRow]:
+    rows = []
+    names = list(results) + [n for n in verdicts if n not in results]
+    for name in names:
+        entry = results.get(name) if isinstance(results.get(name), dict) else {}
+        value = entry.get("value")
+        structured = isinstance(value, (list, dict))
+        ci = entry.get("ci95")
+        ci_text = (f"{fmt_number(ci[0])} … {fmt_number(ci[1])}"
+                   if isinstance(ci, (list, tuple)) and len(ci) == 2 and None not in ci else "")
+        verdict = verdicts.get(name) if isinstance(verdicts.get(name), dict) else {}
+        outcome = str(verdict.get("outcome", "")) if verdict else ""
+        pv = paper_value(kind, name)
+        paper_text, where, note = (pv.text, pv.where, pv.note) if pv else ("", "", "")
+        if name == "model" and kind == "mls":
+            paper_text, where = model_text(PAPER_TF), "III.C, Eq. 3"
+        rows.append(ResultRow(
+            name=name, value=_structured_text(name, value) if structured else fmt_number(value),
+            unit=str(entry.get("unit", "")), ci95=ci_text, limit=limit_text(verdict.get("limit")),
+            outcome=outcome if outcome in OUTCOMES else ("" if not outcome else outcome),
+            why=str(verdict.get("why", "")), paper=paper_text, paper_where=where, paper_note=note,
+            structured=structured))
+    return rows
+
+
+def overall_outcome(verdicts: dict[str, Any]) -> str:
+    outcomes = {v.get("outcome") for v in verdicts.values() if isinstance(v, dict)}
+    for outcome in ("fail", "marginal", "pass"):
+        if outcome in outcomes:
+            return outcome
+    return "none"
+
+
+def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:
+    from ..commands.show import timing_stats as stats
+
+    return stats(np.asarray(tick_late_s, dtype=float))
+
+
+@dataclass(frozen=True)
+class Table:
+    """A structured result as rows of text."""
+
+    title: str
+    columns: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    collapsed: bool = False
+
+
+_STEP_COLUMNS = (("t_s", "command at (s)"), ("amplitude_deg", "amplitude (deg)"), ("delay_s", "delay (ms)"),
+                 ("rise_time_s", "rise 10–90 % (ms)"), ("settling_time_s", "settling (ms)"),
+                 ("overshoot_percent", "overshoot (%)"), ("steady_state_error_percent", "steady-state error (%)"),
+                 ("steady_state_error_deg", "steady-state error (deg)"))
+
+
+def _cell(key: str, value: Any) -> str:
+    if key.endswith("_s") and key != "t_s" and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return fmt_number(float(value) * 1000.0)
+    return fmt_number(value)
+
+
+def structured_tables(kind: str, results: dict[str, Any]) -> list[Table]:
+    tables = []
+
+    def value(name: str) -> Any:
+        entry = results.get(name)
+        return entry.get("value") if isinstance(entry, dict) else None
+
+    steps = value("steps")
+    if kind == "step" and isinstance(steps, list) and steps:
+        keys = [k for k, _ in _STEP_COLUMNS if any(isinstance(r, dict) and k in r for r in steps)]
+        labels = dict(_STEP_COLUMNS)
+        tables.append(Table("Per-step results (Fig. 3)", tuple(labels[k] for k in keys),
+                            tuple(tuple(_cell(k, r.get(k)) for k in keys) for r in steps if isinstance(r, dict))))
+    params = value("parameters")
+    if isinstance(params, dict) and params:
+        rows = []
+        for pname, p in params.items():
+            p = p if isinstance(p, dict) else {"value": p}
+            ci = p.get("ci95") or [None, None]
+            rows.append((str(pname), fmt_number(p.get("value"), 6),
+                         f"{fmt_number(ci[0], 6)} … {fmt_number(ci[1], 6)}" if None not in ci else ""))
+        tables.append(Table("Model parameters (95 % intervals from the Jacobian)", ("parameter", "value", "95 % interval"),
+                            tuple(rows)))
+    corr = value("parameter_correlation")
+    if isinstance(corr, dict) and corr.get("names") and corr.get("matrix"):
+        names = [str(n) for n in corr["names"]]
+        rows = tuple((names[i], *(f"{float(c):+.3f}" for c in row)) for i, row in enumerate(corr["matrix"]))
+        tables.append(Table("Parameter correlation", ("", *names), rows, collapsed=True))
+    half = value("half_cycles")
+    if isinstance(half, list) and half:
+        tables.append(Table("Half-cycles (Fig. 6 c)", ("t (s)", "amplitude (deg)", "clearance (deg)"),
+                            tuple((fmt_number(r.get("t_s")), fmt_number(r.get("amplitude_deg")),
+                                   fmt_number(r.get("clearance_deg"))) for r in half if isinstance(r, dict)),
+                            collapsed=len(half) > 12))
+    return tables
+
+
+def _text(value: Any) -> str:
+    return "" if value is None else str(value)
+
+
+def _devices(rig: dict[str, Any]) -> list[dict[str, str]]:
+    out = []
+    for device in rig.get("devices") or []:
+        if isinstance(device, dict):
+            out.append({k: _text(device.get(k)) for k in ("role", "model", "serial", "firmware")})
+    return out
+
+
+def _safe_yaml(text: str) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(text) if text else {}
+    except yaml.YAMLError:
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def run_context(index: int, item: ReportRun) -> dict[str, Any]:
+    run, doc = item.run, item.analysis
+    a = run.attrs
+    rig = _safe_yaml(run.rig_yaml)
+    protocol = _safe_yaml(run.protocol_yaml)
+    kind = str(doc.get("kind") or a.get("kind") or protocol.get("kind") or "")
+    results = doc.get("results") if isinstance(doc.get("results"), dict) else {}
+    verdicts = item.verdicts
+    anchor = f"run{index + 1}"
+    ctx = FigureContext(run=run, results=results, rig=rig, protocol=protocol)
+    figures: list[FigureSvg] = figures_for(kind, ctx, anchor)
+    timing = timing_stats(run.samples["tick_late"])
+    sample_hz = a.get("sample_hz") or protocol.get("sample_hz")
+    duration = float(run.samples["t"][-1] - run.samples["t"][0]) + (1.0 / float(sample_hz) if sample_hz else 0.0) \
+        if run.n else 0.0
+    status = run.status
+    provenance = [
+        ("run file", item.path.name),
+        ("run id", _text(a.get("run_id"))),
+        ("protocol", f"{_text(a.get('name') or protocol.get('name'))} ({kind})"),
+        ("description", _text(protocol.get("description"))),
+        ("operator", _text(a.get("operator")) or "—"),
+        ("device", _text(a.get("device"))),
+        ("rig", _text(a.get("rig_id") or rig.get("rig_id"))),
+        ("seed", _text(a.get("seed"))),
+        ("started (UTC)", _text(a.get("started_utc"))),
+        ("ended (UTC)", _text(a.get("ended_utc"))),
+        ("samples", f"{run.n} ({duration:.3f} s at {fmt_number(sample_hz)} Hz; commands at "
+                    f"{fmt_number(a.get('command_hz') or protocol.get('command_hz'))} Hz)"),
+        ("tick lateness", f"p50 {timing['p50_ms']:.3f} ms, p99 {timing['p99_ms']:.3f} ms, max {timing['max_ms']:.3f} ms"),
+        ("software (run)", f"coactbench {_text(a.get('software_version'))}, Python {_text(a.get('python_version'))}"
+                           f" on {_text(a.get('host'))}"),
+        ("software (analysis)", f"coactbench {_text(doc.get('software_version'))}, {_text(doc.get('created_utc'))}"),
+        ("protocol sha256", _text(a.get("protocol_sha256"))),
+        ("samples sha256", run_samples_sha256(run)),
+    ]
+    events = [{"t": f"{e.t:.3f}", "level": e.level, "message": e.message} for e in run.events[:MAX_EVENTS]]
+    return {
+        "anchor": anchor,
+        "file": item.path.name,
+        "kind": kind,
+        "name": _text(a.get("name") or protocol.get("name")),
+        "status": status,
+        "status_ok": status == COMPLETE,
+        "reason": _text(a.get("status_reason")),
+        "outcome": overall_outcome(verdicts),
+        "counts": {o: sum(1 for v in verdicts.values() if isinstance(v, dict) and v.get("outcome") == o)
+                   for o in OUTCOMES},
+        "rows": result_rows(kind, results, verdicts),
+        "tables": structured_tables(kind, results),
+        "figures": [{"id": f.figure_id, "caption": f.caption, "svg": Markup(f.svg)} for f in figures],
+        "provenance": provenance,
+        "devices": _devices(rig),
+        "warnings": [str(w) for w in doc.get("warnings") or []],
+        "notes": [str(n) for n in doc.get("notes") or []],
+        "events": events,
+        "events_left_out": max(0, len(run.events) - MAX_EVENTS),
+        "protocol_yaml": run.protocol_yaml,
+    }
+
+
+def _environment() -> Environment:
+    return Environment(loader=PackageLoader("coactbench.report", "templates"), autoescape=True,
+                       undefined=StrictUndefined, trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True)
+
+
+def render_report(runs: list[ReportRun], *, created_utc: str | None = None) -> str:
+    """The HTML page for these runs, in the order given."""
+    created = created_utc or datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    contexts = [run_context(i, item) for i, item in enumerate(runs)]
+    template = _environment().get_template("report.html")
+    return template.render(runs=contexts, created_utc=created, software_version=__version__,
+                           any_fail=any(c["outcome"] == "fail" for c in contexts),
+                           any_incomplete=any(not c["status_ok"] for c in contexts))
+
+
+def write_report(run_paths: list[Path], out_path: Path, *, created_utc: str | None = None) -> ReportWritten:
+    """Load every run (all checked before anything is written), render, write out_path atomically."""
+    start = time.perf_counter()
+    unique: list[Path] = []
+    for p in run_paths:
+        if Path(p).resolve() not in [u.resolve() for u in unique]:
+            unique.append(Path(p))
+    runs = [load_report_run(p) for p in unique]
+    html = render_report(runs, created_utc=created_utc)
+    out_path = Path(out_path)
+    if out_path.parent and not out_path.parent.exists():
+        raise InputError(f"{out_path}: the folder {out_path.parent} does not exist")
+    tmp = out_path.with_name(f".{out_path.name}.tmp")
+    tmp.write_text(html, encoding="utf-8")
+    tmp.replace(out_path)
+    return ReportWritten(out_path, out_path.stat().st_size, time.perf_counter() - start, len(runs),
+                         tuple(r.path for r in runs if r.failed))
