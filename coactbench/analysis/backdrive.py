@@ -1,0 +1,176 @@
+"""Back-driving force in free space (paper V.B, Fig. 7): its size, and what it is made of.
+
+The force is the configured force-sensor axis at the link tip, in free-space samples (the
+caller passes a mask that leaves contacts out). Besides max, rms and 95th percentile of
+|F|, a regression F = f_c·sign(v) + b·v + m·a separates Coulomb friction, viscous damping
+and the apparent mass at the tip (the link inertia J/r² if nothing else is moved).
+
+v and a come from the link angle, which is quantised to encoder counts: differentiating it
+directly would give mostly noise, so v and a are Savitzky-Golay derivatives, and the force
+is smoothed by the same filter so that both sides of the regression see the same kernel.
+Near a velocity reversal the friction is in stick (anywhere in [-f_c, f_c]) and the smoothed
+signals mix both sides of the reversal, so those samples are left out of the regression:
+samples slower than a noise floor and samples within half a smoothing window of a reversal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+
+@dataclass(frozen=True)
+class BackdriveAnalysis:
+    """Free-space back-driving force at the tip and its friction/inertia decomposition.
+
+    ci95 holds 95 % intervals of the three regression coefficients, computed with an
+    effective sample count of one per smoothing window (the smoothed residuals are correlated).
+    """
+
+    force_max_n: float
+    force_rms_n: float
+    force_p95_n: float
+    coulomb_friction_n: float | None
+    viscous_damping_n_s_per_m: float | None
+    apparent_mass_kg: float | None
+    ci95: dict[str, tuple[float, float]]
+    r_squared: float | None
+    n_samples: int
+    n_regression_samples: int
+    min_speed_m_per_s: float
+    smoothing_window_s: float
+    speed_max_m_per_s: float
+    warnings: tuple[str, ...]
+
+
+def tip_kinematics(
+    t_s: np.ndarray, link_deg: np.ndarray, link_radius_m: float, *, smoothing_window_s: float = 0.05, polyorder: int = 3
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Tip velocity (m/s) and acceleration (m/s²) from the link angle by Savitzky-Golay; and the window in samples."""
+    t = np.asarray(t_s, dtype=float)
+    dt = float(np.median(np.diff(t)))
+    window = _window_samples(smoothing_window_s, dt, polyorder)
+    arc_m = np.radians(np.asarray(link_deg, dtype=float)) * link_radius_m
+    v = signal.savgol_filter(arc_m, window, polyorder, deriv=1, delta=dt, mode="interp")
+    a = signal.savgol_filter(arc_m, window, polyorder, deriv=2, delta=dt, mode="interp")
+    return v, a, window
+
+
+def _window_samples(window_s: float, dt: float, polyorder: int) -> int:
+    window = int(round(window_s / dt))
+    window += 1 - window % 2  # odd
+    return max(window, polyorder + 2 + (polyorder % 2))
+
+
+def backdrive_analysis(
+    t_s: np.ndarray,
+    link_deg: np.ndarray,
+    force_n: np.ndarray,
+    link_radius_m: float,
+    *,
+    free_space: np.ndarray | None = None,
+    resolution_deg: float | None = None,
+    smoothing_window_s: float = 0.05,
+    polyorder: int = 3,
+    min_speed_m_per_s: float | None = None,
+) -> BackdriveAnalysis:
+    """Back-driving force statistics and the friction/inertia regression.
+
+    free_space is a boolean mask of the samples to use (all if None). min_speed_m_per_s
+    defaults to 5 mm/s, or five times the velocity noise that one encoder count
+    (resolution_deg) leaves after the smoothing, whichever is larger.
+    """
+    t = np.asarray(t_s, dtype=float)
+    link = np.asarray(link_deg, dtype=float)
+    force = np.asarray(force_n, dtype=float)
+    if not (t.shape == link.shape == force.shape) or t.ndim != 1:
+        raise ValueError("t_s, link_deg and force_n must be 1-D arrays of the same length")
+    if link_radius_m <= 0:
+        raise ValueError(f"link_radius_m must be > 0, got {link_radius_m}")
+    mask = np.ones(t.size, dtype=bool) if free_space is None else np.asarray(free_space, dtype=bool)
+    if mask.shape != t.shape:
+        raise ValueError("free_space must have the shape of t_s")
+    if not np.any(mask):
+        raise ValueError("no free-space samples")
+    if t.size < 10:
+        raise ValueError("too few samples")
+    dt = float(np.median(np.diff(t)))
+    if np.any(np.diff(t) <= 0) or np.max(np.abs(np.diff(t) - dt)) > 0.01 * dt:
+        raise ValueError("t_s must be uniformly sampled")
+
+    magnitude = np.abs(force[mask])
+    warnings: list[str] = []
+
+    v, a, window = tip_kinematics(t, link, link_radius_m, smoothing_window_s=smoothing_window_s, polyorder=polyorder)
+    force_smooth = signal.savgol_filter(force, window, polyorder, mode="interp")
+    if min_speed_m_per_s is None:
+        floor = 0.005
+        if resolution_deg is not None:
+            count_m = math.radians(resolution_deg) * link_radius_m
+            kernel = signal.savgol_coeffs(window, polyorder, deriv=1, delta=dt)
+            # quantisation noise: uniform over one count, std count/√12, through the derivative kernel
+            floor = max(floor, 5.0 * count_m / math.sqrt(12.0) * float(np.linalg.norm(kernel)))
+        min_speed_m_per_s = floor
+
+    use = mask & (np.abs(v) >= min_speed_m_per_s)
+    reversal = np.nonzero(np.diff(np.sign(v)) != 0)[0]
+    near = np.zeros(t.size, dtype=bool)
+    half = window // 2
+    for i in reversal:
+        near[max(0, i - half):i + half + 2] = True
+    # the filter's edges are extrapolated, not smoothed
+    near[:half] = True
+    near[-half:] = True
+    use &= ~near
+    n_use = int(np.count_nonzero(use))
+
+    fc = b = m = r2 = None
+    ci95: dict[str, tuple[float, float]] = {}
+    n_coefficients = 3
+    if n_use >= 10 * window and n_use > n_coefficients:
+        regressors = np.column_stack((np.sign(v[use]), v[use], a[use]))
+        target = force_smooth[use]
+        theta, *_ = np.linalg.lstsq(regressors, target, rcond=None)
+        residual = target - regressors @ theta
+        spread = float(np.sum((target - target.mean()) ** 2))
+        r2 = 1.0 - float(residual @ residual) / spread if spread > 0 else None
+        n_effective = max(n_use / window, n_coefficients + 1.0)
+        sigma2 = float(residual @ residual) / max(n_use - n_coefficients, 1)
+        cov = sigma2 * np.linalg.pinv(regressors.T @ regressors) * (n_use / n_effective)
+        from scipy import stats  # only here: scipy.stats is slow to import
+
+        t95 = float(stats.t.ppf(0.975, n_effective - n_coefficients))
+        names = ("coulomb_friction_n", "viscous_damping_n_s_per_m", "apparent_mass_kg")
+        for name, value, var in zip(names, theta, np.diag(cov)):
+            half_width = t95 * math.sqrt(max(float(var), 0.0))
+            ci95[name] = (float(value - half_width), float(value + half_width))
+        fc, b, m = (float(x) for x in theta)
+        if fc < 0:
+            warnings.append(f"the Coulomb term came out negative ({fc:.3f} N): the force sign or the angle sign is probably reversed")
+        if np.ptp(a[use]) == 0 or float(np.std(a[use])) * abs(m) < 0.1 * math.sqrt(sigma2):
+            warnings.append("the motion hardly accelerates: the apparent mass is poorly determined")
+    else:
+        warnings.append(
+            f"only {n_use} samples move faster than {min_speed_m_per_s * 1e3:.1f} mm/s away from reversals: "
+            f"no friction regression"
+        )
+
+    return BackdriveAnalysis(
+        force_max_n=float(np.max(magnitude)),
+        force_rms_n=float(np.sqrt(np.mean(force[mask] ** 2))),
+        force_p95_n=float(np.percentile(magnitude, 95)),
+        coulomb_friction_n=fc,
+        viscous_damping_n_s_per_m=b,
+        apparent_mass_kg=m,
+        ci95=ci95,
+        r_squared=r2,
+        n_samples=int(np.count_nonzero(mask)),
+        n_regression_samples=n_use,
+        min_speed_m_per_s=float(min_speed_m_per_s),
+        smoothing_window_s=window * dt,
+        speed_max_m_per_s=float(np.max(np.abs(v[mask]))),
+        warnings=tuple(warnings),
+    )

@@ -1,0 +1,97 @@
+"""Back-driving force: statistics and the friction/inertia regression on synthetic data with known truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coactbench.analysis.backdrive import backdrive_analysis, tip_kinematics
+from coactbench.analysis.inertia import apparent_mass_kg
+
+from ._synthetic import COUNT_DEG, quantise
+
+RADIUS_M = 0.16
+FC_N, B_N_S_PER_M = 0.28, 0.6
+MASS_KG = apparent_mass_kg(1693.63, RADIUS_M)  # the link alone: 0.0662 kg at the tip
+
+
+def _motion(duration_s=60.0, fs=1000.0, seed=0, noise_n=0.01):
+    """Random-looking hand motion (sum of sines, ±~25°), the force it takes, quantised angle."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / fs)
+    freqs = np.array([0.23, 0.41, 0.67, 1.1, 1.7])
+    amps = np.radians([12.0, 8.0, 5.0, 3.0, 1.5])
+    phases = rng.uniform(0, 2 * np.pi, freqs.size)
+    w = 2 * np.pi * freqs
+    theta = (amps * np.sin(np.outer(t, w) + phases)).sum(axis=1)
+    omega = (amps * w * np.cos(np.outer(t, w) + phases)).sum(axis=1)
+    alpha = (-amps * w**2 * np.sin(np.outer(t, w) + phases)).sum(axis=1)
+    v, acc = omega * RADIUS_M, alpha * RADIUS_M
+    force = FC_N * np.sign(v) + B_N_S_PER_M * v + MASS_KG * acc + noise_n * rng.standard_normal(t.size)
+    return t, quantise(np.degrees(theta)), force, v, acc
+
+
+def test_link_apparent_mass():
+    assert MASS_KG == pytest.approx(0.0662, abs=0.00005)
+
+
+def test_kinematics_from_the_quantised_angle():
+    t, link, _, v, acc = _motion(duration_s=10.0)
+    v_est, a_est, window = tip_kinematics(t, link, RADIUS_M)
+    inner = slice(window, -window)
+    assert window == 51
+    assert np.max(np.abs(v_est[inner] - v[inner])) < 0.005  # m/s
+    assert np.sqrt(np.mean((a_est[inner] - acc[inner]) ** 2)) < 0.1 * np.std(acc)
+
+
+def test_regression_recovers_friction_and_mass():
+    t, link, force, _, _ = _motion()
+    result = backdrive_analysis(t, link, force, RADIUS_M, resolution_deg=COUNT_DEG)
+    print(f"\nbackdrive: fc {result.coulomb_friction_n:.4f} N, b {result.viscous_damping_n_s_per_m:.4f} N·s/m, "
+          f"m {result.apparent_mass_kg:.4f} kg, R² {result.r_squared:.4f}, used {result.n_regression_samples}/{result.n_samples}")
+    assert result.coulomb_friction_n == pytest.approx(FC_N, rel=0.05)
+    assert result.viscous_damping_n_s_per_m == pytest.approx(B_N_S_PER_M, rel=0.10)
+    assert result.apparent_mass_kg == pytest.approx(MASS_KG, rel=0.10)
+    for name, truth in (("coulomb_friction_n", FC_N), ("viscous_damping_n_s_per_m", B_N_S_PER_M), ("apparent_mass_kg", MASS_KG)):
+        lo, hi = result.ci95[name]
+        assert lo <= truth <= hi, name
+    assert result.warnings == ()
+
+
+def test_force_statistics_are_of_the_raw_force():
+    t, link, force, _, _ = _motion(duration_s=20.0)
+    result = backdrive_analysis(t, link, force, RADIUS_M)
+    assert result.force_max_n == pytest.approx(np.max(np.abs(force)))
+    assert result.force_rms_n == pytest.approx(np.sqrt(np.mean(force**2)))
+    assert result.force_p95_n == pytest.approx(np.percentile(np.abs(force), 95))
+    # the paper's rig: friction-dominated, under 0.4 N... this synthetic motion is faster than theirs
+    assert 0.28 < result.force_rms_n < result.force_max_n
+
+
+def test_free_space_mask_leaves_contacts_out():
+    t, link, force, _, _ = _motion(duration_s=20.0)
+    spiked = force.copy()
+    contact = (t > 5.0) & (t < 5.5)
+    spiked[contact] = 4.0  # a contact: not back-driving force
+    with_mask = backdrive_analysis(t, link, spiked, RADIUS_M, free_space=~contact)
+    assert with_mask.force_max_n < 1.0
+    assert with_mask.n_samples == np.count_nonzero(~contact)
+    assert backdrive_analysis(t, link, spiked, RADIUS_M).force_max_n == 4.0
+
+
+def test_still_link_has_no_regression():
+    t = np.arange(0.0, 5.0, 1e-3)
+    result = backdrive_analysis(t, np.zeros_like(t), 0.01 * np.ones_like(t), RADIUS_M)
+    assert result.coulomb_friction_n is None and result.apparent_mass_kg is None
+    assert any("no friction regression" in w for w in result.warnings)
+    assert result.force_max_n == pytest.approx(0.01)
+
+
+def test_bad_inputs():
+    t = np.arange(0.0, 1.0, 1e-3)
+    with pytest.raises(ValueError):
+        backdrive_analysis(t, np.zeros(10), np.zeros(10), RADIUS_M)
+    with pytest.raises(ValueError):
+        backdrive_analysis(t, np.zeros_like(t), np.zeros_like(t), 0.0)
+    with pytest.raises(ValueError):
+        backdrive_analysis(t, np.zeros_like(t), np.zeros_like(t), RADIUS_M, free_space=np.zeros(t.size, bool))
