@@ -1,0 +1,43 @@
+"""Pure analysis of coactbench runs (DESIGN 8): arrays in, frozen dataclasses out, no I/O.
+
+Modules: signals (MLS design), sysid (transfer-function estimation, simulation, frequency
+response), step (step metrics), clearance (Eq. 5-9 model and the sweep fit), backdrive
+(free-space force), stiffness (virtual wall, Eq. 11), inertia (Table I).
+
+The names below are imported on first use, so `import coactbench.analysis` stays cheap
+(scipy is only loaded when an analysis is actually run).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "mls_sequence": "signals", "mls_design": "signals", "mls_envelope_db": "signals",
+    "held_sequence": "signals", "MlsDesign": "signals",
+    "estimate_tf": "sysid", "simulate_tf": "sysid", "frequency_response": "sysid", "fit_percent": "sysid",
+    "cutoff_hz": "sysid", "TfEstimate": "sysid", "FrequencyResponse": "sysid",
+    "step_metrics": "step", "StepAnalysis": "step", "StepMetrics": "step",
+    "clearance_model": "clearance", "clearance_coefficient": "clearance", "clearance_sweep_fit": "clearance",
+    "ClearanceModel": "clearance", "ClearanceSweepFit": "clearance",
+    "backdrive_analysis": "backdrive", "BackdriveAnalysis": "backdrive",
+    "virtual_wall_analysis": "stiffness", "eq11_stiffness_n_per_mm": "stiffness", "tip_resolution_mm": "stiffness",
+    "VirtualWallAnalysis": "stiffness",
+    "inertia_comparison": "inertia", "apparent_mass_kg": "inertia", "InertiaComparison": "inertia",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

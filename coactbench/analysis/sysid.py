@@ -388,14 +388,11 @@ class _Problem:
         self.n = n_poles
         self.m = n_zeros
 
-    def simulate(self, num: np.ndarray, den: np.ndarray, delay_s: float, u: np.ndarray | None = None) -> np.ndarray:
-        return simulate_tf(num, den, delay_s, self.u if u is None else u, self.ts)
-
     def oe_cost(self, num: np.ndarray, den: np.ndarray, delay_s: float) -> float:
         if not _is_stable(den):
             return math.inf
         with np.errstate(all="ignore"):
-            r = self.simulate(num, den, delay_s) - self.y
+            r = simulate_tf(num, den, delay_s, self.u, self.ts) - self.y
             cost = float(np.dot(r, r))
         return cost if math.isfinite(cost) else math.inf
 

@@ -126,7 +126,7 @@ def test_fixed_delay():
 
 def test_offset_is_removed_from_the_first_sample():
     u, y = mls_record()
-    shifted = estimate_tf(u + 10.0, y + 10.0, 1e-3)
+    shifted = estimate_tf(u + 10.0, y + 10.0, 1e-3, delay_s=PAPER_DELAY_S)  # (fixed: quicker)
     assert shifted.offset_deg == pytest.approx(10.0)
     assert shifted.dc_gain == pytest.approx(PAPER_NUM[1] / PAPER_DEN[2], rel=0.01)
 
