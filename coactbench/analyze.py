@@ -195,4 +195,133 @@ def _analyse_mls(run: RunData, protocol, rig: RigConfig):
     return results, list(est.warnings), notes
 
 
-_ANALYSERS = {"mls": _analyse_mls}
+def _analyse_step(run: RunData, protocol, rig: RigConfig):
+    from .analysis.step import step_metrics
+
+    s = run.samples
+    a = step_metrics(s["t"], s["command"], s["constraint"], rig.usm.encoder_resolution_deg)
+    rows = [{"t_s": m.t_command_s, "amplitude_deg": m.amplitude_deg, "delay_s": m.delay_s,
+             "rise_time_s": m.rise_time_s, "time_to_final_s": m.time_to_final_s, "peak_time_s": m.peak_time_s,
+             "settling_time_s": m.settling_time_s, "overshoot_percent": m.overshoot_percent,
+             "steady_state_error_percent": m.steady_state_error_percent,
+             "steady_state_error_deg": m.steady_state_error_deg} for m in a.steps]
+    results = {
+        "delay_s": Result(a.delay_s, "s"),
+        "rise_time_s": Result(a.rise_time_s, "s"),
+        "time_to_final_s": Result(a.time_to_final_s, "s"),
+        "peak_time_s": Result(a.peak_time_s, "s"),
+        "settling_time_s": Result(a.settling_time_s, "s"),
+        "overshoot_percent": Result(a.overshoot_percent, "%"),
+        "steady_state_error_percent": Result(a.steady_state_error_percent, "%"),
+        "steady_state_error_deg": Result(a.steady_state_error_deg, "deg"),
+        "steps": Result(rows, ""),
+    }
+    return results, list(a.warnings), []
+
+
+def _contacts_from_encoders(run: RunData, rig: RigConfig) -> int | None:
+    """Contacts as the runner counts them: |link - constraint| reaching the max clearance less a count."""
+    if any(e.message.startswith("absent in the CSV") and "constraint" in e.message for e in run.events):
+        return None
+    gap = np.abs(run.samples["link"] - run.samples["constraint"])
+    on = gap >= rig.geometry.max_clearance_deg - rig.link_encoder.resolution_deg - 1e-9
+    return int(np.count_nonzero(on[1:] & ~on[:-1]) + (1 if on.size and on[0] else 0))
+
+
+def _analyse_free_space(run: RunData, protocol, rig: RigConfig):
+    from .analysis.backdrive import backdrive_analysis
+
+    s = run.samples
+    force = s["force"][:, rig.force_sensor.axis_index]
+    a = backdrive_analysis(s["t"], s["link"], force, rig.geometry.link_radius_m,
+                           free_space=s["mode"] == 0, resolution_deg=rig.link_encoder.resolution_deg)
+    ci = a.ci95 or {}
+    contacts = _contacts_from_encoders(run, rig)
+    results = {
+        "back_driving_force_max_n": Result(a.force_max_n, "N"),
+        "back_driving_force_rms_n": Result(a.force_rms_n, "N"),
+        "back_driving_force_p95_n": Result(a.force_p95_n, "N"),
+        "coulomb_friction_n": Result(a.coulomb_friction_n, "N", ci.get("coulomb_friction_n")),
+        "viscous_damping_n_s_per_m": Result(a.viscous_damping_n_s_per_m, "N*s/m", ci.get("viscous_damping_n_s_per_m")),
+        "apparent_mass_kg": Result(a.apparent_mass_kg, "kg", ci.get("apparent_mass_kg")),
+        "friction_fit_r_squared": Result(a.r_squared, ""),
+        "peak_tip_speed_m_per_s": Result(a.speed_max_m_per_s, "m/s"),
+        "contacts": Result(contacts, "count"),
+    }
+    from .analysis.inertia import apparent_mass_kg
+
+    notes = [f"the link's own inertia ({rig.inertia.link_kg_mm2:g} kg*mm^2) is "
+             f"{apparent_mass_kg(rig.inertia.link_kg_mm2, rig.geometry.link_radius_m):.4f} kg at the tip; "
+             f"the regression separates it from friction"]
+    warnings = list(a.warnings)
+    if contacts:
+        warnings.append(f"the link touched the constraint {contacts} time(s): those forces are not back-driving force")
+    return results, warnings, notes
+
+
+def _analyse_clearance_sweep(run: RunData, protocol, rig: RigConfig):
+    from .analysis.clearance import clearance_coefficient, clearance_sweep_fit
+
+    s = run.samples
+    tf = rig.usm.transfer_function
+    f_hz = protocol.frequency_hz
+    model = clearance_coefficient(tf.num, tf.den, tf.delay_s, f_hz, command_hz=protocol.command_hz, transient=False)
+    paper = clearance_coefficient(tf.num, tf.den, tf.delay_s, f_hz, command_hz=None, transient=False)
+    fit = clearance_sweep_fit(s["t"], s["link"], s["constraint"], rig.geometry.max_clearance_deg,
+                              resolution_deg=rig.link_encoder.resolution_deg, model_slope=model)
+    results = {
+        "clearance_slope": Result(fit.slope, "deg/deg"),
+        "clearance_intercept_deg": Result(fit.intercept_deg, "deg"),
+        "r_squared": Result(fit.r_squared, ""),
+        "model_slope": Result(model, "deg/deg"),
+        "model_slope_paper": Result(paper, "deg/deg"),
+        "slope_error_percent": Result(fit.slope_error_percent, "%"),
+        "collision_amplitude_deg": Result(fit.collision_amplitude_deg, "deg"),
+        "predicted_collision_amplitude_deg": Result(fit.predicted_collision_amplitude_deg, "deg"),
+        "half_cycles": Result([{"t_s": t, "amplitude_deg": a, "clearance_deg": c} for t, a, c in
+                               zip(fit.half_cycle_start_s, fit.amplitudes_deg, fit.clearances_deg)], ""),
+    }
+    first = next((e for e in run.events if e.message.startswith("contact")), None)
+    if first is not None:
+        results["first_contact_t_s"] = Result(first.t, "s")
+    notes = [f"at {f_hz:g} Hz the paper's model (Eq. 5-9 on T(s)) needs {paper:.4f} deg/deg; the {protocol.command_hz:g} Hz "
+             f"command loop's sample-and-hold lifts it to {model:.4f}"]
+    return results, list(fit.warnings), notes
+
+
+def _analyse_virtual_wall(run: RunData, protocol, rig: RigConfig):
+    from .analysis.stiffness import virtual_wall_analysis
+
+    s = run.samples
+    direction = int(protocol.sign)
+    force = s["force"][:, rig.force_sensor.axis_index]
+    a = virtual_wall_analysis(s["t"], s["link"], force, resolution_deg=rig.link_encoder.resolution_deg,
+                              link_radius_m=rig.geometry.link_radius_m, direction=direction)
+    first = a.contacts[0] if a.contacts else None
+    slip = next((e for e in run.events if e.message.startswith("slip")), None)
+    results = {
+        "zero_penetration_force_n": Result(a.zero_penetration_force_n, "N"),
+        "stiffness_resolution_bound_n_per_mm": Result(a.stiffness_resolution_bound_n_per_mm, "N/mm"),
+        "stiffness_regression_n_per_mm": Result(a.stiffness_regression_n_per_mm, "N/mm"),
+        "breakthrough_force_n": Result(a.breakthrough_force_n, "N"),
+        "max_penetration_mm": Result(a.max_penetration_mm, "mm"),
+        "tip_resolution_mm": Result(a.tip_resolution_mm, "mm"),
+        "contact_t_s": Result(first.start_s if first else None, "s"),
+        "contact_link_deg": Result(first.contact_deg if first else None, "deg"),
+        "placement_error_deg": Result(first.contact_deg - protocol.wall_deg if first else None, "deg"),
+        "slip_t_s": Result(slip.t if slip else None, "s"),
+        "contacts": Result(len(a.contacts), "count"),
+    }
+    warnings = list(a.warnings)
+    if not a.contacts:
+        warnings.append("no push against the wall was found in the force record")
+    return results, warnings, list(a.notes)
+
+
+_ANALYSERS = {
+    "step": _analyse_step,
+    "mls": _analyse_mls,
+    "free_space": _analyse_free_space,
+    "clearance_sweep": _analyse_clearance_sweep,
+    "virtual_wall": _analyse_virtual_wall,
+}
