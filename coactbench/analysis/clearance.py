@@ -245,11 +245,12 @@ class ClearanceSweepFit:
     collision_amplitude_deg is where the line reaches max_clearance_deg (None if it never
     does). With a model_slope: slope_error_percent = 100·(slope - model)/slope (the paper's
     10.3 % for 0.0464 against 0.0416) and predicted_collision_amplitude_deg = max/model.
+    With fewer than three usable half-cycles the line is None and `warnings` says so.
     """
 
-    slope: float
-    intercept_deg: float
-    r_squared: float
+    slope: float | None
+    intercept_deg: float | None
+    r_squared: float | None
     collision_amplitude_deg: float | None
     max_clearance_deg: float
     n_half_cycles: int
@@ -331,8 +332,17 @@ def clearance_sweep_fit(
         durations.append(float(t[end - 1] - t[start]))
     warnings: list[str] = []
     n = len(amplitudes)
+    predicted = max_clearance_deg / model_slope if model_slope is not None and model_slope > 0 else None
+    frequency = float(np.median([0.5 / d for d in durations if d > 0])) if any(d > 0 for d in durations) else None
     if n < 3:
-        raise ValueError(f"only {n} usable half-cycles (need 3) above {a_min:g}°: nothing to fit")
+        warnings.append(f"only {n} usable half-cycles (need 3) larger than {a_min:g}°: no line fitted")
+        return ClearanceSweepFit(
+            slope=None, intercept_deg=None, r_squared=None, collision_amplitude_deg=None,
+            max_clearance_deg=float(max_clearance_deg), n_half_cycles=n, amplitudes_deg=tuple(amplitudes),
+            clearances_deg=tuple(clearances), half_cycle_start_s=tuple(starts), frequency_hz=frequency,
+            model_slope=model_slope, slope_error_percent=None, predicted_collision_amplitude_deg=predicted,
+            warnings=tuple(warnings),
+        )
     a = np.array(amplitudes)
     c = np.array(clearances)
     slope, intercept = np.polyfit(a, c, 1)
@@ -347,11 +357,9 @@ def clearance_sweep_fit(
         )
     if np.ptp(a) < 5 * resolution_deg:
         warnings.append("the amplitudes hardly vary: the slope is poorly determined")
-    frequency = float(np.median([0.5 / d for d in durations if d > 0])) if any(d > 0 for d in durations) else None
-    slope_error = predicted = None
-    if model_slope is not None:
-        slope_error = 100.0 * (slope - model_slope) / slope if slope != 0 else None
-        predicted = max_clearance_deg / model_slope if model_slope > 0 else None
+    slope_error = None
+    if model_slope is not None and slope != 0:
+        slope_error = 100.0 * (slope - model_slope) / slope
     return ClearanceSweepFit(
         slope=float(slope),
         intercept_deg=float(intercept),

@@ -69,13 +69,14 @@ class WallContact:
 @dataclass(frozen=True)
 class VirtualWallAnalysis:
     """The wall over all contacts: the largest zero-penetration force and its Eq. 11 bound,
-    the median regression stiffness and breakthrough force, the largest penetration."""
+    the median regression stiffness and breakthrough force, the largest penetration.
+    Without any contact the values are None and `warnings` says so."""
 
-    zero_penetration_force_n: float
-    stiffness_resolution_bound_n_per_mm: float
+    zero_penetration_force_n: float | None
+    stiffness_resolution_bound_n_per_mm: float | None
     stiffness_regression_n_per_mm: float | None
     breakthrough_force_n: float | None
-    max_penetration_mm: float
+    max_penetration_mm: float | None
     tip_resolution_mm: float
     direction: int
     contacts: tuple[WallContact, ...]
@@ -177,7 +178,12 @@ def virtual_wall_analysis(
             )
 
     if not contacts:
-        raise ValueError(f"no contact: the force never reaches {contact_force_n:g} N into the wall")
+        warnings.append(f"no contact: the force never reaches {contact_force_n:g} N into the wall")
+        return VirtualWallAnalysis(
+            zero_penetration_force_n=None, stiffness_resolution_bound_n_per_mm=None,
+            stiffness_regression_n_per_mm=None, breakthrough_force_n=None, max_penetration_mm=None,
+            tip_resolution_mm=res_mm, direction=direction, contacts=(), notes=(), warnings=tuple(warnings),
+        )
     zero_force = max(c.zero_penetration_force_n for c in contacts)
     regressions = [c.stiffness_regression_n_per_mm for c in contacts if c.stiffness_regression_n_per_mm is not None]
     breakthroughs = [c.breakthrough_force_n for c in contacts if c.breakthrough_force_n is not None]

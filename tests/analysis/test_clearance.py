@@ -165,5 +165,9 @@ def test_sweep_fit_on_a_simulated_sweep_matches_the_model():
 
 def test_sweep_fit_needs_half_cycles():
     t = np.arange(0, 1.0, 1e-3)
+    fit = clearance_sweep_fit(t, np.zeros_like(t), np.zeros_like(t), 1.62, model_slope=0.045)
+    assert fit.slope is None and fit.n_half_cycles == 0
+    assert fit.predicted_collision_amplitude_deg == pytest.approx(1.62 / 0.045)
+    assert any("no line fitted" in w for w in fit.warnings)
     with pytest.raises(ValueError):
-        clearance_sweep_fit(t, np.zeros_like(t), np.zeros_like(t), 1.62)
+        clearance_sweep_fit(t, np.zeros(3), np.zeros_like(t), 1.62)

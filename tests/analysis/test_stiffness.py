@@ -109,5 +109,10 @@ def test_contact_point_defaults_to_the_first_contact_reading():
 
 def test_no_contact():
     t = np.arange(0.0, 1.0, 1e-3)
+    result = virtual_wall_analysis(t, np.zeros_like(t), 0.1 * np.ones_like(t), resolution_deg=COUNT_DEG,
+                                   link_radius_m=RADIUS_M)
+    assert result.contacts == () and result.zero_penetration_force_n is None
+    assert result.stiffness_resolution_bound_n_per_mm is None
+    assert any("no contact" in w for w in result.warnings)
     with pytest.raises(ValueError):
-        virtual_wall_analysis(t, np.zeros_like(t), 0.1 * np.ones_like(t), resolution_deg=COUNT_DEG, link_radius_m=RADIUS_M)
+        virtual_wall_analysis(t, np.zeros(3), np.zeros_like(t), resolution_deg=COUNT_DEG, link_radius_m=RADIUS_M)
