@@ -8,6 +8,8 @@ links carry at their baud rates (the runner refuses a protocol that asks for mor
 
 from __future__ import annotations
 
+import gc
+
 from ...errors import DeviceError
 from ...rig import Rig, RigConfig
 
@@ -76,6 +78,10 @@ def open_serial_rig(rig: Rig | RigConfig):
         usm.close()
         raise
     hz, reason = max_sample_rate(config, usm.config.res_deg, usm.config.max_rate_hz)
+    # the run's loop is paced by the wall clock and the board's watchdog: a full garbage
+    # collection over every object of the process (tens of ms) would show as a late tick, or
+    # an overrun; what exists now is long-lived, so take it out of the collector's walks
+    gc.freeze()
     return RigDevices(
         device="serial",
         usm=usm,

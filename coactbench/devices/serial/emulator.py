@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import collections
 import fcntl
+import gc
 import heapq
 import math
 import os
@@ -145,7 +146,6 @@ class Emulator:
         self.link_res_deg = rig.link_encoder.resolution_deg
         self.log: list[EmulatorEvent] = []
         self.received: collections.Counter[str] = collections.Counter()
-        self.recent: collections.deque[tuple[str, str]] = collections.deque(maxlen=400)
         self.counts: collections.Counter[str] = collections.Counter()
         self.watchdog_trips = 0
         self.takes = 0
@@ -180,6 +180,10 @@ class Emulator:
             self._ptys[device] = _Pty(device)
         self.t0 = time.perf_counter()
         self._take_t0 = self._last_p = self.t0
+        # a full garbage collection walks every object of the process (tens of ms with numpy and
+        # scipy loaded, over 100 ms on a busy machine), stalling the board past its host's tick
+        # deadline: what exists now is long-lived, so take it out of the collector's walks
+        gc.freeze()
         self._thread = threading.Thread(target=self._serve, name="coactbench-emulator", daemon=True)
         self._thread.start()
         self._event("emulator", f"serving coact-usm/1 on {self.usm_port} and sri-m8128 on {self.force_port}")
@@ -287,17 +291,19 @@ class Emulator:
         try:
             while not self._stop.is_set():
                 now = time.perf_counter()
-                self._tick(now)
                 fds = {p.master: p for p in self._ptys.values() if p.open}
                 timeout = 0.001
                 if self._streaming:
                     timeout = min(timeout, self._next_frame - now)
                 if self._delayed:
                     timeout = min(timeout, self._delayed[0][0] - now)
-                if not fds:
+                if fds:
+                    ready, _, _ = select.select(list(fds), [], [], max(timeout, 0.0))
+                else:
+                    ready = []
                     time.sleep(max(timeout, 0.0))
-                    continue
-                ready, _, _ = select.select(list(fds), [], [], max(timeout, 0.0))
+                # requests first, then the clock: if this thread was not scheduled for a while, a P
+                # waiting in the pty still counts for the watchdog (a real board would have seen it)
                 for fd in ready:
                     pty = fds[fd]
                     try:
@@ -306,6 +312,7 @@ class Emulator:
                         continue
                     if data:
                         self._incoming(pty, data, time.perf_counter())
+                self._tick(time.perf_counter())
         except BaseException as exc:  # keep the reason: tests and the CLI report it
             self.error = exc
             self._event("emulator", f"internal error: {exc.__class__.__name__}: {exc}")
@@ -421,7 +428,6 @@ class Emulator:
         words = body.split()
         kind = " ".join(words[:2]) if words[:1] == ["EN"] else (words[0] if words else "")
         self.received[kind] += 1
-        self.recent.append(("usm", body))
         w = self.world
         if body == "ID?":
             self._usm_reply(f"ID {self.USM_MODEL} {self.USM_SERIAL} {self.FIRMWARE}")
@@ -493,7 +499,6 @@ class Emulator:
     def _sri_line(self, line: str, now: float) -> None:
         if not line:
             return
-        self.recent.append(("force_sensor", line))
         if not line.startswith("AT+"):
             self.received["(not AT)"] += 1
             return

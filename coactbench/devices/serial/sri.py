@@ -42,6 +42,7 @@ class SriFrame:
     package: int
     channels: tuple[float, float, float, float, float, float]
     checksum: int
+    raw: bytes = b""  # the 31 bytes it was decoded from
 
     @property
     def force_n(self) -> tuple[float, float, float]:
@@ -70,7 +71,7 @@ def decode_frame(raw: bytes) -> SriFrame:
     data = raw[DATA_OFFSET:DATA_OFFSET + DATA_BYTES]
     if frame_checksum(data) != raw[30]:
         raise ValueError(f"checksum {raw[30]:02X} does not match {frame_checksum(data):02X}")
-    return SriFrame(package, struct.unpack("<6f", data), raw[30])
+    return SriFrame(package, struct.unpack("<6f", data), raw[30], bytes(raw))
 
 
 class SriFrameParser:
@@ -135,7 +136,7 @@ class SriFrameParser:
                 i = j + 1
                 continue
             package = buf[j + 4] << 8 | buf[j + 5]
-            out.append(SriFrame(package, struct.unpack("<6f", data), cs))
+            out.append(SriFrame(package, struct.unpack("<6f", data), cs, bytes(buf[j:j + FRAME_BYTES])))
             self.frames += 1
             self._in_sync = True
             if self._last_package is not None:
@@ -221,7 +222,7 @@ class SriM8128:
         self.streaming = False
         self._text.clear()
         self._send("AT+GSD=STOP")
-        self._wait_ack("GSD")
+        self._wait_ack("GSD", parse_before=True)  # the frames still in flight count in the statistics
         self._sync_stats()
 
     def close(self) -> None:
@@ -290,13 +291,15 @@ class SriM8128:
         self._send(f"AT+{cmd}={args}")
         return self._wait_ack(cmd, f"AT+{cmd}={args}")
 
-    def _wait_ack(self, cmd: str, what: str | None = None, required: bool = True) -> str:
+    def _wait_ack(self, cmd: str, what: str | None = None, required: bool = True, parse_before: bool = False) -> str:
         what = what or f"AT+{cmd}"
         deadline = time.monotonic() + self.timeout_s
         buf = self._text
         while True:
             for m in _ACK.finditer(bytes(buf)):
                 if m.group(1).decode() == cmd:
+                    if parse_before:
+                        self.parser.feed(bytes(buf[:m.start()]))
                     del buf[:m.end()]
                     text = m.group(2).decode("ascii", "replace")
                     value, _, status = text.rpartition("$")

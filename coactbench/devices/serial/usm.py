@@ -193,7 +193,7 @@ class CoactUsm:
 
     def _command(self, body: str, reply_word: str) -> str:
         """Send a command without a sequence number; return the first reply starting with reply_word."""
-        return self._exchange(lambda seq: body, body, lambda words: words[0] == reply_word)
+        return self._exchange(None, body, lambda words: words[0] == reply_word)
 
     def _feedback(self, make_body) -> UsmFeedback:
         sent: set[int] = set()
@@ -211,12 +211,18 @@ class CoactUsm:
         return fb
 
     def _exchange(self, make, what: str, matches) -> str:
-        """Send a request (make(seq) builds it) until a reply `matches`; up to ATTEMPTS within timeout_s."""
+        """Send a request until a reply `matches`; up to ATTEMPTS within timeout_s.
+
+        make(seq) builds a request that takes the next sequence number; make None sends `what`.
+        """
         attempt_s = self.timeout_s / ATTEMPTS
         for attempt in range(ATTEMPTS):
-            seq = self._seq
-            self._seq = (self._seq + 1) % SEQ_MODULO
-            self._port.write(encode_line(make(seq)))
+            if make is None:
+                body = what
+            else:
+                body = make(self._seq)
+                self._seq = (self._seq + 1) % SEQ_MODULO
+            self._port.write(encode_line(body))
             self.stats.sent += 1
             deadline = time.monotonic() + attempt_s
             while True:

@@ -1,0 +1,271 @@
+"""End to end: `coactbench run --device serial` (a subprocess) against the emulator on real ptys.
+
+The emulator runs in this process (a thread), so the tests can see what the board received;
+the run is a separate process, as a user's would be. Runs take real time, so the protocols
+are short, and they sample at 200 Hz: 1000 Hz works over the ptys on an idle machine (see
+benchmarks/bench_serial_timing.py) but not when other test suites share the two cores, and
+a tick 50 ms late aborts a run (the runner's overrun limit).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from coactbench.devices.sim.devices import build_sim_rig
+from coactbench.protocol import load_protocol
+from coactbench.rig import load_rig
+from coactbench.runner import run_protocol
+from coactbench.storage import read_run
+
+REPO = Path(__file__).resolve().parents[3]
+
+WALL_SHORT = """\
+kind: virtual_wall
+name: wall-short
+description: A short wall at +4 deg, pushed to 6 N so the USM slips at ~4 N.
+command_hz: 100
+sample_hz: 200
+settle_s: 0.1
+operator:
+  approach_speed_deg_s: 3
+  force_ramp_n_per_s: 5
+  max_force_n: 6
+  hold_s: 0.2
+wall_deg: 4
+side: positive
+virtual_stiffness_n_per_mm: null
+"""
+
+STEP_SHORT = """\
+kind: step
+name: step-short
+command_hz: 100
+sample_hz: 200
+settle_s: 0.1
+amplitudes_deg: [1, 4]
+hold_s: {hold_s}
+return_to_zero: true
+"""
+
+FREE_SHORT = """\
+kind: free_space
+name: free-short
+command_hz: 100
+sample_hz: 200
+settle_s: 0.1
+duration_s: {duration_s}
+operator: {{max_freq_hz: 0.5, amplitude_deg: 10, max_speed_rpm: 10}}
+"""
+
+
+def coactbench(*args: str, cwd: Path, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "coactbench.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def serve(make_emulator, tmp_path: Path, protocol_path: Path, **faults):
+    """An emulator whose hand plays the protocol, and the rig file pointing at it."""
+    rig = load_rig()
+    emu = make_emulator(rig.config, load_protocol(protocol_path, rig.config).model, **faults)
+    rig_path = emu.write_rig(tmp_path / "emulator-rig.yaml")
+    return emu, rig_path
+
+
+def run_serial(tmp_path: Path, protocol_path: Path, rig_path: Path, name: str = "serial.h5", timeout: float = 60.0):
+    out = tmp_path / name
+    proc = coactbench("run", str(protocol_path), "--rig", str(rig_path), "--device", "serial", "-o", str(out), "-q",
+                      cwd=tmp_path, timeout=timeout)
+    return proc, out
+
+
+def run_sim(tmp_path: Path, protocol_path: Path):
+    rig = load_rig()
+    loaded = load_protocol(protocol_path, rig.config)
+    path = tmp_path / "sim.h5"
+    run_protocol(loaded, rig, build_sim_rig(rig.config, loaded.model, rig.config.sim.seed), path, seed=rig.config.sim.seed)
+    return read_run(path)
+
+
+def lateness_ms(run) -> tuple[float, float, float]:
+    ms = run.samples["tick_late"] * 1000
+    return float(np.percentile(ms, 50)), float(np.percentile(ms, 99)), float(ms.max())
+
+
+def report(name: str, run, emu) -> None:
+    p50, p99, mx = lateness_ms(run)
+    links = {k: v for k, v in run.attrs.items() if k.startswith("link_")}
+    print(f"\n{name}: {run.n} samples, status {run.status}, lateness p50 {p50:.2f} / p99 {p99:.2f} / max {mx:.2f} ms; "
+          f"{links}; emulator {dict(emu.counts)}")
+
+
+def step_finals(run, protocol) -> list[float]:
+    """The constraint's mean over the last 50 ms of each step's hold."""
+    t, c = run.samples["t"], run.samples["constraint"]
+    out = []
+    for k, _ in enumerate(protocol.amplitudes_deg):
+        end = protocol.settle_s + k * 2 * protocol.hold_s + protocol.hold_s
+        sel = (t >= end - 0.05) & (t < end - 0.002)
+        out.append(float(c[sel].mean()))
+    return out
+
+
+def test_step_protocol_matches_the_simulated_rig(make_emulator, tmp_path):
+    protocol_path = tmp_path / "step.yaml"
+    text = (REPO / "protocols" / "step.yaml").read_text()
+    protocol_path.write_text(re.sub(r"(?m)^sample_hz: 1000\b", "sample_hz: 200", text))
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 0, proc.stderr
+    serial = read_run(out)
+    report("protocols/step.yaml at 200 Hz", serial, emu)
+    assert serial.status == "complete" and serial.attrs["device"] == "serial"
+    assert serial.n == 640
+    sim = run_sim(tmp_path, protocol_path)
+    p = load_protocol(protocol_path, load_rig().config).model
+    got, want = step_finals(serial, p), step_finals(sim, p)
+    print("final constraint per step, serial vs sim:", [f"{g:.3f}/{w:.3f}" for g, w in zip(got, want)])
+    for g, w in zip(got, want):
+        assert g == pytest.approx(w, rel=0.10)
+    # the devices' identities are in /rig, the link statistics in the root attributes and the events
+    rig_doc = yaml.safe_load(serial.rig_yaml)
+    assert {(d["role"], d["model"], d["firmware"]) for d in rig_doc["devices"]} == {
+        ("usm", "coact-usm-emu", emu.FIRMWARE), ("force_sensor", "SRI M8128 + SRI M3701", emu.SRI_FIRMWARE)}
+    assert rig_doc["connection"]["usm"]["port"] == emu.usm_port
+    assert serial.attrs["link_usm_sent"] >= 640 and serial.attrs["link_usm_lost"] == 0
+    assert serial.attrs["link_usm_corrupted"] == 0 and serial.attrs["link_force_sensor_corrupted"] == 0
+    assert any(e.message.startswith("link usm: sent ") for e in serial.events)
+    assert any(e.message.startswith("link force_sensor: sent ") for e in serial.events)
+    assert emu.saw_disable and emu.watchdog_trips == 0
+    assert emu.received["P"] >= 320 and emu.received["F"] >= 320
+
+
+def test_wall_over_the_emulator_slips_like_the_simulated_rig(make_emulator, tmp_path):
+    protocol_path = tmp_path / "wall-short.yaml"
+    protocol_path.write_text(WALL_SHORT)
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 0, proc.stderr
+    serial, sim = read_run(out), run_sim(tmp_path, protocol_path)
+    report("wall-short at 200 Hz", serial, emu)
+    assert serial.status == "complete"
+
+    def slip_force(run) -> float:
+        slips = [e for e in run.events if e.message.startswith("slip:")]
+        assert slips, [e.message for e in run.events]
+        return float(slips[0].message.split(" at ")[1].split(" N")[0])
+
+    print(f"slip at {slip_force(serial):.2f} N over serial, {slip_force(sim):.2f} N on the simulated rig")
+    assert slip_force(serial) == pytest.approx(slip_force(sim), abs=0.5)
+    assert float(serial.samples["link"].max()) == pytest.approx(float(sim.samples["link"].max()), rel=0.10)
+    assert any(e.message.startswith("placement:") for e in serial.events)
+    assert emu.saw_disable
+
+
+def test_one_percent_corrupted_and_dropped_lines_and_frames_are_counted(make_emulator, tmp_path):
+    protocol_path = tmp_path / "free-short.yaml"
+    protocol_path.write_text(FREE_SHORT.format(duration_s=4))
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path, corrupt_rate=0.01, drop_rate=0.01)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 0, proc.stderr
+    run = read_run(out)
+    report("free-short, 1 % corrupted + 1 % dropped", run, emu)
+    assert run.status == "complete" and run.n == 800
+    a = run.attrs
+    assert a["link_usm_corrupted"] > 0 and a["link_usm_lost"] > 0
+    assert a["link_force_sensor_corrupted"] > 0 and a["link_force_sensor_lost"] > 0 and a["link_force_sensor_gaps"] > 0
+    # what the host counted is what the emulator did (give or take replies in flight at the end)
+    assert abs(a["link_usm_corrupted"] - emu.counts["usm_corrupted"]) <= 2
+    assert abs(a["link_usm_lost"] - emu.counts["usm_dropped"]) <= 2
+    assert abs(a["link_force_sensor_corrupted"] - emu.counts["force_sensor_corrupted"]) <= 2
+    assert abs(a["link_force_sensor_lost"] - emu.counts["force_sensor_dropped"] - emu.counts["force_sensor_corrupted"]) <= 2
+    assert emu.saw_disable
+
+
+def test_disconnect_after_5_s_fails_the_run_and_keeps_the_samples(make_emulator, tmp_path):
+    protocol_path = tmp_path / "free-8s.yaml"
+    protocol_path.write_text(FREE_SHORT.format(duration_s=8))
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path, disconnect_after_s=5.0)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 1
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: run failed: device fault: the USM board on "), proc.stderr
+    run = read_run(out)
+    report("disconnect after 5 s", run, emu)
+    assert run.status == "failed" and "is gone" in run.attrs["status_reason"]
+    assert run.n / 200 >= 4.0
+    # the USM line itself is gone, so no EN 0 can reach the board: its watchdog stops the motor
+    assert emu.wait_for(lambda: emu.watchdog_trips == 1, 1.0)
+    assert not emu.saw_disable
+
+
+def test_ctrl_c_stops_the_run_and_disables_the_motor(make_emulator, tmp_path):
+    protocol_path = tmp_path / "step-long.yaml"
+    protocol_path.write_text(STEP_SHORT.format(hold_s=1.0))
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    out = tmp_path / "interrupted.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "coactbench.cli", "run", str(protocol_path), "--rig", str(rig_path),
+                             "--device", "serial", "-o", str(out), "-q"], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert emu.wait_for(lambda: emu.received["P"] >= 50, 15.0), "the run did not start"
+        os.kill(proc.pid, signal.SIGINT)
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    run = read_run(out)
+    assert run.status == "aborted" and run.attrs["status_reason"] == "interrupted by the user (Ctrl-C)"
+    assert emu.saw_disable and emu.watchdog_trips == 0
+    print(f"\nCtrl-C after {run.n / 200:.2f} s: EN 0 received, events {[e.message for e in emu.log][-3:]}")
+
+
+def test_a_safety_limit_aborts_the_run_and_disables_the_motor(make_emulator, tmp_path):
+    protocol_path = tmp_path / "wall-limited.yaml"
+    protocol_path.write_text(WALL_SHORT + "safety: {max_force_n: 3}\n")
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 1
+    run = read_run(out)
+    assert run.status == "aborted" and run.attrs["status_reason"].startswith("limit: force")
+    assert proc.stderr.strip().splitlines() == [f"error: run aborted: {run.attrs['status_reason']}; samples kept in {out}"]
+    assert emu.saw_disable and emu.watchdog_trips == 0
+
+
+def test_the_force_sensor_vanishing_fails_the_run_and_disables_the_motor(make_emulator, tmp_path):
+    protocol_path = tmp_path / "free-3s.yaml"
+    protocol_path.write_text(FREE_SHORT.format(duration_s=3))
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path, disconnect_after_s=1.5, disconnect="force_sensor")
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    run = read_run(out)
+    assert run.status == "failed"
+    assert run.attrs["status_reason"].startswith(f"device fault: the force sensor on {emu.force_port} is gone")
+    assert emu.saw_disable and emu.watchdog_trips == 0
+    assert 0.8 <= run.n / 200 <= 1.6
+
+
+def test_a_sample_rate_the_baud_rate_cannot_carry_is_refused(make_emulator, tmp_path):
+    protocol_path = REPO / "protocols" / "step.yaml"
+    emu = make_emulator(load_rig().config)
+    rig_path = emu.write_rig(tmp_path / "slow-rig.yaml", baud=115200)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        f"error: {protocol_path}: sample_hz: 1000 Hz is more than the links carry: coact-usm/1 at 115200 baud carries "
+        "206 samples/s (56 bytes a tick for a request and its reply, 10 bits a byte); "
+        "the SRI M8128 at 115200 baud carries 372 frames/s (31-byte frames)")
+    assert not out.exists()
+    assert emu.received["EN 1"] == 0

@@ -1,0 +1,191 @@
+"""coact-usm/1 driver: the exact bytes of every command and reply, on a real pty (DESIGN 7.1)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from coactbench.devices.base import LinkEncoder, Usm
+from coactbench.devices.serial.usm import (
+    CoactLinkEncoder,
+    CoactUsm,
+    LineError,
+    checksum,
+    decode_line,
+    encode_line,
+    usm_max_sample_hz,
+)
+from coactbench.errors import DeviceError
+from .expected_peer import ExpectedPeer
+
+# opening the driver: identify, then read the board's configuration
+OPEN = [
+    (b"ID? *32\n", b"ID coact-usm-60 SN0042 1.4.2 *16\n"),
+    (b"CFG? *7D\n", b"CFG res_deg=0.022 max_rate_hz=2000 watchdog_ms=50 *0B\n"),
+]
+
+
+def test_checksum_is_the_xor_of_the_body_as_two_upper_case_hex_digits():
+    assert checksum(b"OK") == 0x4F ^ 0x4B == 0x04
+    assert encode_line("OK") == b"OK *04\n"
+    assert encode_line("Z") == b"Z *5A\n"
+    assert encode_line("P 0 455") == b"P 0 455 *54\n"
+    assert decode_line(b"S 0 1000000 450 -12 1 *5C\n") == "S 0 1000000 450 -12 1"
+    for garbled in (b"S 0 1000000 450 -12 1 *5D\n", b"S 0 1000000 451 -12 1 *5C\n", b"S 0 1000000\n",
+                    b"OK *0\n", b"OK *GG\n", b"\xff\xfe *00\n"):
+        with pytest.raises(LineError):
+            decode_line(garbled)
+
+
+def test_open_asks_id_and_cfg():
+    with ExpectedPeer(OPEN) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        ident = usm.identify()
+        assert (ident.role, ident.model, ident.serial, ident.firmware) == ("usm", "coact-usm-60", "SN0042", "1.4.2")
+        assert (usm.config.res_deg, usm.config.max_rate_hz, usm.config.watchdog_ms) == (0.022, 2000, 50)
+        assert usm.config.link_res_deg == 0.022
+        assert isinstance(usm, Usm) and isinstance(CoactLinkEncoder(usm), LinkEncoder)
+        usm._port.close()
+    assert usm.stats.sent == 2 and usm.stats.lost == 0
+
+
+def test_every_command_byte_for_byte():
+    script = OPEN + [
+        (b"Z *5A\n", b"OK *04\n"),
+        (b"EN 1 *1A\n", b"OK *04\n"),
+        (b"P 0 455 *54\n", b"S 0 1000000 450 -12 1 *5C\n"),  # 10.01 deg -> 455 counts
+        (b"F 1 *57\n", b"S 1 1001000 451 -12 5 *59\n"),
+        (b"EN 0 *1B\n", b"OK *04\n"),
+    ]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        link = CoactLinkEncoder(usm)
+        usm.zero()
+        usm.enable()
+        fb = usm.set_point(10.01)
+        assert fb.t_s == 1.0 and fb.usm_deg == pytest.approx(450 * 0.022) and fb.link_deg == pytest.approx(-12 * 0.022)
+        assert fb.enabled and not fb.watchdog_tripped and not fb.slip and not fb.encoder_fault
+        assert link.read_deg() == pytest.approx(-0.264)
+        fb = usm.poll()
+        assert fb.t_s == 1.001 and fb.usm_deg == pytest.approx(9.922) and fb.enabled and fb.slip
+        usm.disable()
+        usm.close()  # not enabled any more: closing sends nothing
+    assert usm.stats.as_dict() == {"sent": 7, "lost": 0, "corrupted": 0, "resynchronised": 0, "gaps": 0}
+
+
+def test_flags_decode_to_feedback():
+    script = OPEN + [(b"F 0 *56\n", b"S 0 2001000 -90 3 14 *62\n")]
+    assert encode_line("S 0 2001000 -90 3 14") == b"S 0 2001000 -90 3 14 *62\n"
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        fb = usm.poll()
+        assert (fb.enabled, fb.watchdog_tripped, fb.slip, fb.encoder_fault) == (False, True, True, True)
+        usm.close()
+
+
+def test_sequence_numbers_wrap_after_65535():
+    script = OPEN + [
+        (b"P 65535 -91 *45\n", b"S 65535 2000000 -90 3 1 *57\n"),
+        (b"F 0 *56\n", b"S 0 2001000 -90 3 3 *54\n"),
+    ]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        usm.next_seq = 65535
+        assert usm.set_point(-2.0).usm_deg == pytest.approx(-1.98)
+        fb = usm.poll()
+        assert fb.watchdog_tripped and fb.enabled
+        usm.close()
+
+
+def test_a_late_reply_to_an_earlier_request_is_skipped():
+    # F 0 is answered too late for its call (which then got F 1's answer): the next call skips it
+    script = OPEN + [(b"F 0 *56\n", None), (b"F 1 *57\n", b"S 1 20 7 7 1 *71\n"),
+                     (b"F 2 *54\n", b"S 0 10 0 0 1 *73\n" + b"S 2 30 8 8 1 *73\n")]
+    assert encode_line("S 0 10 0 0 1") == b"S 0 10 0 0 1 *73\n"
+    assert encode_line("S 1 20 7 7 1") == b"S 1 20 7 7 1 *71\n" and encode_line("S 2 30 8 8 1") == b"S 2 30 8 8 1 *73\n"
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        assert usm.poll().usm_deg == pytest.approx(7 * 0.022)
+        fb = usm.poll()
+        assert fb.t_s == 30e-6 and fb.usm_deg == pytest.approx(8 * 0.022)
+        usm.close()
+    assert usm.stats.lost == 1
+
+
+def test_a_lost_reply_is_retried_and_counted():
+    script = OPEN + [(b"F 0 *56\n", None), (b"F 1 *57\n", b"S 1 1001000 451 -12 5 *59\n")]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        t0 = time.monotonic()
+        fb = usm.poll()
+        waited = time.monotonic() - t0
+        assert fb.usm_deg == pytest.approx(451 * 0.022)
+        assert 0.09 < waited < 0.3  # one attempt's share of timeout_s (0.3 s / 3)
+        usm.close()
+    assert (usm.stats.sent, usm.stats.lost, usm.stats.corrupted) == (4, 1, 0)
+
+
+def test_a_garbled_reply_is_retried_at_once_and_counted():
+    script = OPEN + [(b"F 0 *56\n", b"S 0 1000000 450 -12 1 *5D\n"),  # checksum off by one
+                     (b"F 1 *57\n", b"ERR 1 checksum *79\n"),  # the board got our request garbled
+                     (b"F 2 *54\n", b"S 2 3 4 5 1 *42\n")]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        t0 = time.monotonic()
+        assert usm.poll().usm_deg == pytest.approx(4 * 0.022)
+        assert time.monotonic() - t0 < 0.09  # no attempt waited out its timeout
+        usm.close()
+    assert (usm.stats.sent, usm.stats.lost, usm.stats.corrupted) == (5, 0, 2)
+
+
+def test_no_reply_is_a_device_error_after_three_attempts_within_the_timeout():
+    script = OPEN + [(b"F 0 *56\n", None), (b"F 1 *57\n", None), (b"F 2 *54\n", None)]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.06)
+        t0 = time.monotonic()
+        with pytest.raises(DeviceError) as err:
+            usm.poll()
+        assert 0.055 < time.monotonic() - t0 < 0.2
+        assert str(err.value) == f"the USM board on {peer.port} did not answer F within 0.06 s (3 attempts)"
+        usm.close()
+    assert usm.stats.lost == 3
+
+
+def test_a_setpoint_to_a_disabled_motor_is_refused():
+    script = OPEN + [(b"P 0 455 *54\n", b"ERR 4 not enabled *41\n")]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        with pytest.raises(DeviceError, match=r"refused P: the motor is not enabled \(ERR 4 not enabled\)$"):
+            usm.set_point(10.01)
+        usm.close()
+
+
+def test_closing_an_enabled_board_disables_the_motor():
+    script = OPEN + [(b"EN 1 *1A\n", b"OK *04\n"), (b"EN 0 *1B\n", b"OK *04\n")]
+    with ExpectedPeer(script) as peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+        usm.enable()
+        usm.close()
+
+
+def test_a_missing_port_and_a_vanished_port_are_one_sentence_device_errors(tmp_path):
+    with pytest.raises(DeviceError, match=r"^USM board: cannot open /nonexistent/tty at 115200 baud \(\[Errno 2\] No such file"):
+        CoactUsm("/nonexistent/tty")
+    peer = ExpectedPeer(OPEN)
+    with peer:
+        usm = CoactUsm(peer.port, 115200, 0.3)
+    # the peer closed its master: the port is gone
+    assert not os.path.exists(peer.port)
+    with pytest.raises(DeviceError, match=rf"^the USM board on {peer.port} is gone \((read|write) failed"):
+        usm.poll()
+    usm._port.close()
+
+
+def test_baud_rate_limits_the_sample_rate():
+    hz, per_tick = usm_max_sample_hz(115200, 0.022, 55.0)
+    assert per_tick == 56  # "P 65535 -2500 *CS\n" (18) + "S 65535 4294967295 -2500 -2500 15 *CS\n" (38)
+    assert hz == pytest.approx(115200 / 560)
+    assert usm_max_sample_hz(921600, 0.022, 55.0)[0] > 1000
+
