@@ -13,6 +13,7 @@ from scipy import signal
 from coactbench.analysis.sysid import fit_percent
 from coactbench.cli import main
 from coactbench.storage import analysis_path, read_run
+from tests.conftest import PROTOCOLS as PROTOCOLS_DIR
 
 PAPER = {"num": [179.2, 41386.0], "den": [1.0, 240.4, 43170.0], "delay_s": 0.007}
 
@@ -133,3 +134,107 @@ def test_unreadable_or_foreign_run_file_exits_2(tmp_path, capsys):
     assert main(["analyze", str(bogus)]) == 2
     assert "not a readable HDF5 file" in capsys.readouterr().err
     assert not analysis_path(bogus).exists()
+
+
+def _analyse(path, capsys, expect=0):
+    capsys.readouterr()
+    assert main(["analyze", str(path), "--json"]) == expect
+    return json.loads(capsys.readouterr().out)["analyses"][0]
+
+
+def test_step_run_metrics(example_run, capsys):
+    r = _analyse(example_run("step"), capsys)["results"]
+    assert r["delay_s"]["value"] == pytest.approx(0.007, abs=0.001)
+    assert r["overshoot_percent"]["value"] == pytest.approx(19.0, abs=1.0)
+    assert r["steady_state_error_percent"]["value"] == pytest.approx(4.1, abs=0.5)
+    assert r["peak_time_s"]["value"] == pytest.approx(0.020, abs=0.0015)
+    assert len(r["steps"]["value"]) == 10
+
+
+def test_clearance_sweep_slope_against_the_model_with_the_command_loop(example_run, capsys):
+    r = _analyse(example_run("sweep"), capsys)["results"]
+    assert r["r_squared"]["value"] >= 0.97
+    assert r["model_slope"]["value"] == pytest.approx(0.0452, abs=0.0005)
+    assert r["model_slope_paper"]["value"] == pytest.approx(0.0425, abs=0.0005)
+    assert r["clearance_slope"]["value"] == pytest.approx(r["model_slope"]["value"], rel=0.10)
+    # the line's collision amplitude agrees with the model's and with the first recorded contact's cycle (36 deg)
+    assert r["collision_amplitude_deg"]["value"] == pytest.approx(r["predicted_collision_amplitude_deg"]["value"], rel=0.05)
+    assert 32 < r["collision_amplitude_deg"]["value"] <= 36.5
+
+
+def test_back_driving_force_against_the_truth(example_run, capsys):
+    path = example_run("free")
+    r = _analyse(path, capsys)["results"]
+    run = read_run(path)
+    free = run.samples["mode"] == 0
+    truth_max = np.abs(run.truth["hand_force"][free]).max()
+    assert r["back_driving_force_max_n"]["value"] == pytest.approx(truth_max, rel=0.05)
+    assert r["back_driving_force_max_n"]["value"] < 0.4  # the paper's "less than 0.4 N"
+    assert r["coulomb_friction_n"]["value"] == pytest.approx(0.28, rel=0.05)  # the rig's sim.coulomb_friction_n
+    assert r["contacts"]["value"] == 0
+
+
+def test_wall_analysis_and_eq11_note(example_run, capsys):
+    doc = _analyse(example_run("wall"), capsys)
+    r = doc["results"]
+    assert r["tip_resolution_mm"]["value"] == pytest.approx(0.0614, abs=0.0001)
+    force = r["zero_penetration_force_n"]["value"]
+    assert force == pytest.approx(4.0, abs=0.5)
+    assert r["stiffness_resolution_bound_n_per_mm"]["value"] == pytest.approx(force / 0.061436, rel=1e-3)
+    assert r["placement_error_deg"]["value"] == pytest.approx(-0.35, abs=0.03)
+    assert r["slip_t_s"]["value"] > r["contact_t_s"]["value"]
+    assert any("61.5" in n and "0.065" in n for n in doc["notes"])
+
+
+def test_finite_contact_stiffness_is_recovered_by_regression(tmp_path, capsys, paper_rig):
+    rig_text = paper_rig.text.replace("contact_stiffness_n_per_mm: 2000.0", "contact_stiffness_n_per_mm: 5.0")
+    assert rig_text != paper_rig.text
+    rig = tmp_path / "soft.yaml"
+    rig.write_text(rig_text)
+    out = tmp_path / "soft.h5"
+    assert main(["run", str(PROTOCOLS_DIR / "wall.yaml"), "--rig", str(rig), "-o", str(out), "-q"]) == 0
+    doc = _analyse(out, capsys, expect=3)  # wall.yaml asks for >= 40 N/mm: this rig fails it
+    assert doc["verdicts"]["stiffness_resolution_bound_n_per_mm"]["outcome"] == "fail"
+    assert doc["results"]["stiffness_regression_n_per_mm"]["value"] == pytest.approx(5.0, rel=0.05)
+
+
+def test_a_failed_limit_exits_3_and_still_writes_the_analysis(tmp_path, capsys):
+    protocol = tmp_path / "strict.yaml"
+    protocol.write_text((PROTOCOLS_DIR / "free.yaml").read_text().replace(
+        "back_driving_force_max_n: {max: 0.5, marginal: 0.05}", "back_driving_force_max_n: {max: 0.1}")
+        .replace("duration_s: 30", "duration_s: 5"))
+    out = tmp_path / "strict.h5"
+    assert main(["run", str(protocol), "-o", str(out), "-q"]) == 0
+    doc = _analyse(out, capsys, expect=3)
+    assert doc["verdicts"]["back_driving_force_max_n"]["outcome"] == "fail"
+    assert analysis_path(out).exists()
+
+
+def test_an_aborted_run_is_analysed_with_a_warning(tmp_path, capsys):
+    protocol = tmp_path / "tight.yaml"
+    protocol.write_text((PROTOCOLS_DIR / "wall.yaml").read_text() + "safety: {max_force_n: 2.5}\n")
+    out = tmp_path / "tight.h5"
+    assert main(["run", str(protocol), "-o", str(out), "-q"]) == 1
+    capsys.readouterr()
+    assert main(["analyze", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "status is aborted" in captured.err
+    doc = json.loads(analysis_path(out).read_text())
+    assert doc["status"] == "aborted" and doc["warnings"][0].startswith("the run's status is aborted")
+
+
+def test_no_argument_analyses_only_runs_lacking_a_current_analysis(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(PROTOCOLS_DIR / "step.yaml"), "-q"]) == 0
+    assert main(["analyze"]) == 0
+    first = capsys.readouterr().out
+    assert "wrote runs/" in first
+    assert main(["analyze"]) == 0
+    assert "nothing to analyse" in capsys.readouterr().out
+    # a stale analysis (from other samples) is redone
+    target = next((tmp_path / "runs").glob("*.analysis.json"))
+    doc = json.loads(target.read_text())
+    doc["samples_sha256"] = "0" * 64
+    target.write_text(json.dumps(doc))
+    assert main(["analyze"]) == 0
+    assert "wrote runs/" in capsys.readouterr().out
