@@ -1,8 +1,10 @@
 """Back-driving force in free space (paper V.B, Fig. 7): its size, and what it is made of.
 
 The force is the configured force-sensor axis at the link tip, in free-space samples (the
-caller passes a mask that leaves contacts out). Besides max, rms and 95th percentile of
-|F|, a regression F = f_c·sign(v) + b·v + m·a separates Coulomb friction, viscous damping
+caller passes a mask that leaves contacts out). Max, rms and 95th percentile of |F| are
+taken on the force smoothed as below (away from the mask's edges): the sensor's white noise would otherwise set the
+maximum (+4σ over a minute of samples, 0.04 N on the paper's sensor, a tenth of the 0.4 N
+being measured); the raw maximum is reported beside it. A regression F = f_c·sign(v) + b·v + m·a separates Coulomb friction, viscous damping
 and the apparent mass at the tip (the link inertia J/r² if nothing else is moved).
 
 v and a come from the link angle, which is quantised to encoder counts: differentiating it
@@ -33,6 +35,7 @@ class BackdriveAnalysis:
     force_max_n: float
     force_rms_n: float
     force_p95_n: float
+    force_max_raw_n: float
     coulomb_friction_n: float | None
     viscous_damping_n_s_per_m: float | None
     apparent_mass_kg: float | None
@@ -101,11 +104,19 @@ def backdrive_analysis(
     if np.any(np.diff(t) <= 0) or np.max(np.abs(np.diff(t) - dt)) > 0.01 * dt:
         raise ValueError("t_s must be uniformly sampled")
 
-    magnitude = np.abs(force[mask])
     warnings: list[str] = []
-
     v, a, window = tip_kinematics(t, link, link_radius_m, smoothing_window_s=smoothing_window_s, polyorder=polyorder)
     force_smooth = signal.savgol_filter(force, window, polyorder, mode="interp")
+    # the smoothing reaches half a window across the mask's edges (into a contact): keep clear of them
+    half = window // 2
+    outside = np.convolve((~mask).astype(float), np.ones(2 * half + 1), mode="same") > 0
+    clear = mask & ~outside
+    if np.count_nonzero(clear) >= window:
+        magnitude = np.abs(force_smooth[clear])
+    else:
+        clear = mask
+        magnitude = np.abs(force[mask])
+        warnings.append("the free-space segments are shorter than the smoothing window: statistics of the raw force")
     if min_speed_m_per_s is None:
         floor = 0.005
         if resolution_deg is not None:
@@ -115,10 +126,9 @@ def backdrive_analysis(
             floor = max(floor, 5.0 * count_m / math.sqrt(12.0) * float(np.linalg.norm(kernel)))
         min_speed_m_per_s = floor
 
-    use = mask & (np.abs(v) >= min_speed_m_per_s)
+    use = clear & (np.abs(v) >= min_speed_m_per_s)
     reversal = np.nonzero(np.diff(np.sign(v)) != 0)[0]
     near = np.zeros(t.size, dtype=bool)
-    half = window // 2
     for i in reversal:
         near[max(0, i - half):i + half + 2] = True
     # the filter's edges are extrapolated, not smoothed
@@ -160,8 +170,9 @@ def backdrive_analysis(
 
     return BackdriveAnalysis(
         force_max_n=float(np.max(magnitude)),
-        force_rms_n=float(np.sqrt(np.mean(force[mask] ** 2))),
+        force_rms_n=float(np.sqrt(np.mean(magnitude**2))),
         force_p95_n=float(np.percentile(magnitude, 95)),
+        force_max_raw_n=float(np.max(np.abs(force[mask]))),
         coulomb_friction_n=fc,
         viscous_damping_n_s_per_m=b,
         apparent_mass_kg=m,

@@ -58,14 +58,18 @@ def test_regression_recovers_friction_and_mass():
     assert result.warnings == ()
 
 
-def test_force_statistics_are_of_the_raw_force():
-    t, link, force, _, _ = _motion(duration_s=20.0)
-    result = backdrive_analysis(t, link, force, RADIUS_M)
-    assert result.force_max_n == pytest.approx(np.max(np.abs(force)))
-    assert result.force_rms_n == pytest.approx(np.sqrt(np.mean(force**2)))
-    assert result.force_p95_n == pytest.approx(np.percentile(np.abs(force), 95))
-    # the paper's rig: friction-dominated, under 0.4 N... this synthetic motion is faster than theirs
-    assert 0.28 < result.force_rms_n < result.force_max_n
+def test_force_statistics_are_of_the_force_not_the_noise():
+    t, link, noisy, _, _ = _motion(duration_s=20.0, noise_n=0.01)
+    _, _, clean, _, _ = _motion(duration_s=20.0, noise_n=0.0)
+    result = backdrive_analysis(t, link, noisy, RADIUS_M)
+    inner = slice(100, -100)  # the filter's edges are extrapolated
+    print(f"\nforce max {result.force_max_n:.4f} N (truth {np.max(np.abs(clean)):.4f}, raw {result.force_max_raw_n:.4f})")
+    assert result.force_max_raw_n == pytest.approx(np.max(np.abs(noisy)))
+    # white noise inflates the raw maximum by ~4σ; the smoothed statistics follow the noise-free force
+    assert result.force_max_raw_n > np.max(np.abs(clean[inner])) + 0.02
+    assert result.force_max_n == pytest.approx(np.max(np.abs(clean)), abs=0.01)
+    assert result.force_rms_n == pytest.approx(np.sqrt(np.mean(clean**2)), rel=0.01)
+    assert result.force_p95_n == pytest.approx(np.percentile(np.abs(clean), 95), rel=0.02)
 
 
 def test_free_space_mask_leaves_contacts_out():
@@ -74,9 +78,9 @@ def test_free_space_mask_leaves_contacts_out():
     contact = (t > 5.0) & (t < 5.5)
     spiked[contact] = 4.0  # a contact: not back-driving force
     with_mask = backdrive_analysis(t, link, spiked, RADIUS_M, free_space=~contact)
-    assert with_mask.force_max_n < 1.0
+    assert with_mask.force_max_n < 1.0 and with_mask.force_max_raw_n < 1.0
     assert with_mask.n_samples == np.count_nonzero(~contact)
-    assert backdrive_analysis(t, link, spiked, RADIUS_M).force_max_n == 4.0
+    assert backdrive_analysis(t, link, spiked, RADIUS_M).force_max_raw_n == 4.0
 
 
 def test_still_link_has_no_regression():
