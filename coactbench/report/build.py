@@ -264,7 +264,8 @@ class Table:
 
 
 _STEP_COLUMNS = (("t_s", "command at (s)"), ("amplitude_deg", "amplitude (deg)"), ("delay_s", "delay (ms)"),
-                 ("rise_time_s", "rise 10–90 % (ms)"), ("settling_time_s", "settling (ms)"),
+                 ("rise_time_s", "rise 10–90 % (ms)"), ("time_to_final_s", "target reached (ms)"),
+                 ("peak_time_s", "peak (ms)"), ("settling_time_s", "settling (ms)"),
                  ("overshoot_percent", "overshoot (%)"), ("steady_state_error_percent", "steady-state error (%)"),
                  ("steady_state_error_deg", "steady-state error (deg)"))
 

@@ -150,18 +150,41 @@ _ID_ATTR = re.compile(r'\bid="([^"]+)"')
 _ID_REF = re.compile(r'(\bid="|url\(#|href="#)([^")]+)')
 
 
+def _freeze_layout(fig: Figure) -> None:
+    """Run the constrained layout once, round every axes' position, then keep it fixed.
+
+    The layout solver's result differs between processes in the last bits (1e-13), which
+    would change clip-path ids and, now and then, a printed coordinate: rounding to 1e-4 of
+    the figure (under 0.07 pt) makes the same data draw the same SVG in every process.
+    """
+    fig.draw_without_rendering()
+    positions = [(ax, ax.get_position().bounds) for ax in fig.axes]
+    fig.set_layout_engine("none")
+    for ax, (x, y, w, h) in positions:
+        ax.set_position([round(x, 4), round(y, 4), round(w, 4), round(h, 4)])
+
+
 def to_svg(fig: Figure, figure_id: str) -> str:
-    """The figure as an <svg> element for inlining: no XML prolog, every id prefixed with figure_id."""
+    """The figure as an <svg> element for inlining: no XML prolog, ids renamed figure_id-1, -2, ... in order."""
     buffer = io.StringIO()
     with matplotlib.rc_context(RC):
+        _freeze_layout(fig)
         fig.savefig(buffer, format="svg", metadata={"Date": None})
     text = buffer.getvalue()
     start = text.find("<svg")
     text = text[start:] if start >= 0 else text
-    ids = set(_ID_ATTR.findall(text))
-    text = _ID_REF.sub(lambda m: m.group(1) + (f"{figure_id}-{m.group(2)}" if m.group(2) in ids else m.group(2)),
-                       text)
-    return text.strip()
+    defined = set(_ID_ATTR.findall(text))
+    names: dict[str, str] = {}
+
+    def rename(m: re.Match) -> str:
+        old = m.group(2)
+        if old not in defined:
+            return m.group(0)
+        if old not in names:
+            names[old] = f"{figure_id}-{len(names) + 1}"
+        return m.group(1) + names[old]
+
+    return _ID_REF.sub(rename, text).strip()
 
 
 def _finish(fig: Figure, figure_id: str, caption: str) -> FigureSvg:
@@ -257,7 +280,7 @@ def _step_overlay(ctx: FigureContext, rows: list[dict], prefix: str) -> FigureSv
     if rise is not None:
         title += f"; median rise time (10–90 %) {rise * 1000:.3g} ms"
     ax.set_title(title)
-    ax.legend(loc="lower right", ncols=2)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     return _finish(fig, f"{prefix}-overlay",
                    "Fig. 3, overlaid: each step normalised by its command change, with its delay (first move of one "
                    "count) and settling time (into ±2 % or ±1 count) marked; dotted grey lines are the paper's values.")
@@ -306,7 +329,7 @@ def mls_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
     with matplotlib.rc_context(RC):
         fig = _new_figure(4.0)
         ax_y, ax_u = fig.subplots(2, 1, sharex=True)
-        for ax, series, name in ((ax_y, y, "output: constraint angle (deg)"), (ax_u, u, "input: MLS command (deg)")):
+        for ax, series, name in ((ax_y, y, "output (deg)"), (ax_u, u, "MLS input (deg)")):
             for part, colour, label in ((slice(0, n_est + 1), C_EST, "estimation"),
                                         (slice(n_est, t.size), C_VAL, "validation")):
                 tt, ss = thin(t[part], series[part], max_points=MAX_LINE_POINTS // 2)
@@ -330,8 +353,11 @@ def mls_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
             val = slice(n_est, t.size)
             recomputed = fit_percent(y[val] - y[0], y_model[val] - y[0]) if t.size - n_est > 1 else None
             reported = ctx.number("fit_percent")
-            fig = _new_figure(3.6)
-            ax, ax_r = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
+            fig = _new_figure(5.0)
+            grid = fig.add_gridspec(3, 1, height_ratios=[3, 2.4, 1.3])
+            ax = fig.add_subplot(grid[0])
+            ax_z = fig.add_subplot(grid[1])
+            ax_r = fig.add_subplot(grid[2], sharex=ax)
             tt, ym, yy = thin(t[val], y_model[val], y[val])
             ax.plot(tt, yy, color=C_OUT, lw=1.0, label="measured")
             ax.plot(tt, ym, color=C_MODEL, lw=1.0, ls="--", label="model (simulated from the command)")
@@ -341,6 +367,15 @@ def mls_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
             if recomputed is not None:
                 title += f" (recomputed here: {recomputed:.4g} %)"
             ax.set_title(title)
+            # a close look at the first half second, where the two curves can be told apart
+            z_end = int(np.searchsorted(t, t[n_est] + 0.5))
+            zoom = slice(n_est, max(z_end, n_est + 2))
+            ax_z.step(t[zoom], u[zoom], where="post", color=C_CMD, lw=0.8, label="command")
+            ax_z.plot(t[zoom], y[zoom], color=C_OUT, lw=1.1, marker=".", ms=2, label="measured")
+            ax_z.plot(t[zoom], y_model[zoom], color=C_MODEL, lw=1.1, ls="--", label="model")
+            ax_z.set_ylabel("zoom (deg)")
+            ax_z.legend(loc="upper right", ncols=3)
+            ax.axvspan(t[zoom.start], t[zoom.stop - 1], color="#9a9a9a", alpha=0.2, lw=0)
             tr, rr = thin(t[val], y[val] - y_model[val])
             ax_r.plot(tr, rr, color="#444444", lw=0.7)
             ax_r.set_ylabel("residual (deg)")
@@ -413,19 +448,6 @@ def _mls_bode(ctx: FigureContext, prefix: str) -> FigureSvg | None:
 # ----------------------------------------------------------------------------- free space (Fig. 7)
 
 
-def tip_velocity_m_s(link_deg: np.ndarray, sample_period_s: float, radius_m: float) -> np.ndarray:
-    """Tip speed from the quantised link encoder: a local quadratic fit (Savitzky-Golay) over about 40 ms."""
-    from scipy.signal import savgol_filter
-
-    n = link_deg.size
-    window = int(round(0.04 / sample_period_s)) | 1
-    window = max(5, min(window, n - (1 - n % 2)))
-    if n < 5:
-        return np.zeros(n)
-    deg_s = savgol_filter(link_deg, window, 2, deriv=1, delta=sample_period_s)
-    return np.radians(deg_s) * radius_m
-
-
 def free_space_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
     s = ctx.run.samples
     t = s["t"]
@@ -459,13 +481,21 @@ def free_space_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
         out.append(_finish(fig, f"{prefix}-force", "Fig. 7: the link's motion (top) and the force the hand needs "
                                                     "to move it while the constraint follows (bottom)."))
 
-        v = tip_velocity_m_s(s["link"], ctx.sample_period_s, ctx.link_radius_m)
-        free = s["mode"] == 0
-        idx = np.nonzero(free)[0]
+        from scipy.signal import savgol_filter
+
+        from ..analysis.backdrive import tip_kinematics
+
+        # the regression's own view: Savitzky-Golay velocity, acceleration and force on one kernel
+        v, acc, window = tip_kinematics(t, s["link"], ctx.link_radius_m)
+        smooth = savgol_filter(force, window, 3, mode="interp") if force.size > window else force
+        mass = ctx.number("apparent_mass_kg")
+        friction = smooth - (mass or 0.0) * acc
+        idx = np.nonzero(s["mode"] == 0)[0]
         idx = idx[even_pick(idx.size)]
         fig = _new_figure(3.4)
         ax = fig.add_subplot()
-        ax.plot(v[idx], force[idx], ls="none", marker=".", ms=2.0, alpha=0.45, color=C_FORCE, label="samples")
+        ax.plot(v[idx], friction[idx], ls="none", marker=".", ms=2.0, alpha=0.45, color=C_FORCE,
+                label="samples (smoothed over the regression's window)")
         fc = ctx.number("coulomb_friction_n")
         b = ctx.number("viscous_damping_n_s_per_m")
         if fc is not None or b is not None:
@@ -474,17 +504,20 @@ def free_space_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
             fit = (fc or 0.0) * np.sign(grid) + (b or 0.0) * grid
             ax.plot(grid, fit, color=C_MODEL, lw=1.5,
                     label=f"F = {_fmt(fc, 3)} N·sign(v) + {_fmt(b, 3)} N·s/m·v")
-        ax.set_xlabel("tip velocity (m/s)")
-        ax.set_ylabel("force at the tip (N)")
-        mass = ctx.number("apparent_mass_kg")
+        ax.set_xlabel("tip velocity v (m/s)")
+        ax.set_ylabel("force − m·a (N)" if mass is not None else "force (N)")
         title = "Force against velocity: Coulomb and viscous friction"
         if mass is not None:
-            title += f" (apparent mass {mass:.3g} kg, not drawn)"
+            title += f" (inertia m·a removed, m = {mass:.3g} kg)"
+        r2 = ctx.number("friction_fit_r_squared")
+        if r2 is not None:
+            title += f"; R² {r2:.3f}"
         ax.set_title(title)
         ax.legend(loc="upper left")
         out.append(_finish(fig, f"{prefix}-friction",
-                           "Force against tip velocity (velocity from the link encoder, smoothed over 40 ms) with "
-                           "the friction fit F = f_c·sign(v) + b·v."))
+                           "Force against tip velocity (Savitzky-Golay derivatives of the link encoder) with the "
+                           "friction fit F = f_c·sign(v) + b·v; samples near a reversal are in stick and were "
+                           "left out of the fit."))
     return out
 
 
@@ -589,7 +622,8 @@ def virtual_wall_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
         top = max(float(np.max(pen[i0:])) if pen[i0:].size else 0.0, 2 * one_count_mm) * 1.15
         ax_p.axhspan(0, top, color="#9a9a9a", alpha=0.25, lw=0, label="inside the wall")
         ax_p.axhline(one_count_mm, color="#555555", lw=0.6, ls=":", label=f"one count ({one_count_mm:.4f} mm)")
-        ax_p.set_ylim(top=top)
+        # the approach comes from far outside: show its last part, keep the scale for what happens inside
+        ax_p.set_ylim(-max(0.5, 0.6 * top), top)
         ax_p.set_ylabel("penetration (mm)")
         ax_p.set_title("Virtual wall: penetration and force")
         ax_f.plot(tt, ff, color=C_FORCE, lw=0.9, label="force into the wall")
@@ -605,8 +639,8 @@ def virtual_wall_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
             ax_f.axvspan(t_contact, end, color="#9a9a9a", alpha=0.18, lw=0)
         ax_f.set_ylabel("force (N)")
         ax_f.set_xlabel("time (s)")
-        ax_p.legend(loc="upper left", ncols=3)
-        ax_f.legend(loc="upper left", ncols=4)
+        ax_p.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        ax_f.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
         out.append(_finish(fig, f"{prefix}-time", "Fig. 8: penetration beyond the point of contact (top; grey: "
                                                    "inside the wall) and the force pushing into it (bottom)."))
 

@@ -26,7 +26,9 @@ _WN = math.sqrt(43170.0)
 
 PAPER_VALUES: dict[tuple[str, str], PaperValue] = {
     ("step", "delay_s"): PaperValue(0.007, "7 ms", "III.A, Fig. 3"),
-    ("step", "settling_time_s"): PaperValue(0.018, "≈ 18 ms (target reached)", "III.A, Fig. 3"),
+    ("step", "time_to_final_s"): PaperValue(0.018, "≈ 18 ms (target reached)", "III.A, Fig. 3"),
+    ("step", "settling_time_s"): PaperValue(0.018, "≈ 18 ms (target reached)", "III.A, Fig. 3",
+                                            "the paper gives the time to reach the target, not a ±2 % settling time"),
     ("mls", "fit_percent"): PaperValue(81.94, "81.94 %", "III.C, Eq. 3"),
     ("mls", "dc_gain"): PaperValue(41386.0 / 43170.0, "0.9587 (41386/43170)", "Eq. 3"),
     ("mls", "delay_s"): PaperValue(0.007, "7 ms", "Eq. 3"),
@@ -48,6 +50,8 @@ PAPER_VALUES: dict[tuple[str, str], PaperValue] = {
         61.5, "61.5 N/mm", "V.C, Eq. 11",
         "Eq. 11 uses 0.065 mm for one count; the exact tip resolution is 0.0614 mm, "
         "so 4 N / 0.0614 mm = 65.1 N/mm"),
+    ("virtual_wall", "tip_resolution_mm"): PaperValue(
+        0.065, "0.065 mm", "V.C", "0.022° at 0.16 m is 0.0614 mm"),
     ("virtual_wall", "zero_penetration_force_n"): PaperValue(4.0, "≈ 4 N", "V.C, Fig. 8"),
     ("virtual_wall", "breakthrough_force_n"): PaperValue(4.0, "≈ 4 N (0.64 N·m)", "V.C, Fig. 8"),
 }
