@@ -33,9 +33,9 @@ from scipy import optimize, signal
 # |corr| above this between two parameters earns a warning: the data hardly tell them apart.
 HIGH_CORRELATION = 0.99
 
-# The delay grid is searched on at most this many samples (20 s at 1 kHz), then the whole
+# The delay grid is searched on at most this many samples (10 s at 1 kHz), then the whole
 # estimation part is refined; and this many local minima of the delay profile are refined.
-_SEARCH_SAMPLES = 20_000
+_SEARCH_SAMPLES = 10_000
 _REFINED_MINIMA = 3
 _GRID_STEP_MAX_S = 1e-3
 _GRID_POINTS_MAX = 101
