@@ -267,6 +267,9 @@ def _step_overlay(ctx: FigureContext, rows: list[dict], prefix: str) -> FigureSv
     settling = ctx.number("settling_time_s")
     _vline(ax, None if delay is None else delay * 1000, f"median delay {_fmt(delay * 1000 if delay else None, 3)} ms",
            color=C_OUT, ls="--", lw=0.9)
+    reached = ctx.number("time_to_final_s")
+    _vline(ax, None if reached is None else reached * 1000,
+           f"median target reached {_fmt(reached * 1000 if reached else None, 3)} ms", color=C_EST, ls="--", lw=0.9)
     _vline(ax, None if settling is None else settling * 1000,
            f"median settling {_fmt(settling * 1000 if settling else None, 3)} ms", color=C_MODEL, ls="--", lw=0.9)
     for key, label in (("delay_s", "paper: delay 7 ms"), ("settling_time_s", "paper: target ≈ 18 ms")):
