@@ -157,7 +157,9 @@ def _freeze_layout(fig: Figure) -> None:
     would change clip-path ids and, now and then, a printed coordinate: rounding to 1e-4 of
     the figure (under 0.07 pt) makes the same data draw the same SVG in every process.
     """
-    fig.draw_without_rendering()
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)  # the layout alone: a full draw here would cost as much as the save
     positions = [(ax, ax.get_position().bounds) for ax in fig.axes]
     fig.set_layout_engine("none")
     for ax, (x, y, w, h) in positions:
