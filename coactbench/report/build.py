@@ -88,7 +88,7 @@ def read_analysis(run_path: Path) -> dict[str, Any] | None:
 def load_report_run(run_path: Path | str) -> ReportRun:
     """A run with its current analysis; InputError (one line) when the analysis is missing or stale."""
     run_path = Path(run_path)
-    run = read_run(run_path)
+    run = read_run(run_path, with_truth=False)
     doc = read_analysis(run_path)
     if doc is None:
         raise InputError(f"{run_path}: the run has no analysis yet; run `coactbench analyze {run_path}` first")

@@ -125,7 +125,8 @@ MEASURE = """
 """
 
 
-def inspect_page(html_path: Path, screenshot_path: Path, width: int = 1280) -> dict:
+def inspect_page(html_path: Path, screenshot_path: Path, width: int = 1280, evaluate: str | None = None) -> dict:
+    """What the page shows; `evaluate` is a JavaScript expression whose value is returned as "value"."""
     binary = find_chromium()
     if binary is None:
         raise FileNotFoundError("no chromium binary")
@@ -145,6 +146,8 @@ def inspect_page(html_path: Path, screenshot_path: Path, width: int = 1280) -> d
             load_s = time.perf_counter() - started
             figures = pipe.send("Runtime.evaluate", {"expression": MEASURE, "returnByValue": True},
                                 session=session)["result"]["value"]
+            value = None if evaluate is None else pipe.send(
+                "Runtime.evaluate", {"expression": evaluate, "returnByValue": True}, session=session)["result"].get("value")
             page_height = pipe.send("Runtime.evaluate", {"expression": "document.documentElement.scrollHeight",
                                                          "returnByValue": True}, session=session)["result"]["value"]
             shot = pipe.send("Page.captureScreenshot", {"format": "png", "captureBeyondViewport": True,
@@ -172,4 +175,4 @@ def inspect_page(html_path: Path, screenshot_path: Path, width: int = 1280) -> d
             if request_url != url:
                 requests.append(request_url)
     return {"figures": figures, "console": console, "log": log, "exceptions": exceptions, "requests": requests,
-            "page_height": page_height, "load_s": load_s}
+            "page_height": page_height, "load_s": load_s, "value": value}

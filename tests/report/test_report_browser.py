@@ -43,3 +43,16 @@ def test_five_run_report_renders_every_figure_without_errors(five_run_report, tm
     assert seen["requests"] == [], "the page must load nothing but itself"
     assert shot.stat().st_size > 50_000 and shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     print(f"\nscreenshot {shot} ({seen['page_height']} px tall); page loaded in {seen['load_s']:.2f} s")
+
+
+def test_an_aborted_run_shows_its_status_in_red(hostile_aborted_run, tmp_path):
+    from coactbench.cli import main
+
+    page = tmp_path / "aborted.html"
+    assert main(["report", str(hostile_aborted_run), "-o", str(page)]) in (0, 3)
+    seen = inspect_page(page, tmp_path / "aborted.png", evaluate="""
+        Array.from(document.querySelectorAll('.status-bad')).map(e => [e.textContent, getComputedStyle(e).color])""")
+    shown = seen["value"]
+    assert ["aborted", "rgb(179, 38, 30)"] in shown
+    assert any(text.startswith("limit: force") and colour == "rgb(179, 38, 30)" for text, colour in shown)
+    assert seen["exceptions"] == [] and seen["requests"] == []

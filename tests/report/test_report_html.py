@@ -137,13 +137,22 @@ def test_aborted_run_is_shown_in_red_with_its_reason(hostile_aborted_run, tmp_pa
     assert "did not complete" in page
 
 
+def test_an_interrupted_run_is_shown_as_such(analysed_runs):
+    item = load_report_run(analysed_runs["step"])
+    item.run.interrupted = True
+    page = render_report([item], created_utc="T")
+    assert '<span class="status-bad">interrupted</span>' in page and "did not complete" in page
+
+
 def test_same_runs_give_the_same_html_apart_from_the_creation_time(analysed_runs, tmp_path):
     # two separate processes: matplotlib's SVG ids would differ between processes without a fixed salt
     outs = []
     for k in range(2):
         out = tmp_path / f"r{k}.html"
-        subprocess.run([sys.executable, "-m", "coactbench.cli", "report", *(str(analysed_runs[n]) for n in ORDER),
-                        "-o", str(out)], check=False, capture_output=True, timeout=600)
+        done = subprocess.run([sys.executable, "-m", "coactbench.cli", "report",
+                               *(str(analysed_runs[n]) for n in ORDER), "-o", str(out)],
+                              check=False, capture_output=True, text=True, timeout=600)
+        assert done.returncode in (0, 3), done.stderr
         outs.append(out.read_text(encoding="utf-8"))
     assert len(CREATED.findall(outs[0])) == 1
     a, b = (CREATED.sub("<time></time>", o) for o in outs)
