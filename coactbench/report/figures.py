@@ -665,10 +665,12 @@ def virtual_wall_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
         if k_bound is not None:
             ax.plot([0, one_count_mm], [0, k_bound * one_count_mm], color=C_MODEL, lw=1.4,
                     label=f"Eq. 11 bound: F over one count = {k_bound:.4g} N/mm")
-        if k_reg is not None:
-            xs = np.linspace(0, x_hi, 20)
-            ax.plot(xs, k_reg * xs + (f_zero or 0.0) * 0, color=C_EST, lw=1.2, ls="--",
-                    label=f"regression {k_reg:.4g} N/mm")
+        if k_reg is not None and sel.size:
+            # a least-squares line passes through the centroid of its data: draw it there
+            x0, f0 = float(np.mean(pen[sel])), float(np.mean(force[sel]))
+            xs = np.linspace(max(0.0, x0 - 0.6 * x_hi), x_hi, 20)
+            ax.plot(xs, f0 + k_reg * (xs - x0), color=C_EST, lw=1.2, ls="--",
+                    label=f"regression over the loading {k_reg:.4g} N/mm")
         ax.plot([0, one_count_mm], [0, 61.5 * one_count_mm], color=C_PAPER, lw=1.1, ls=":",
                 label="paper 61.5 N/mm (Eq. 11)")
         if f_zero is not None:
