@@ -68,12 +68,14 @@ def serve(
             out.print(str(event), markup=False)
 
     emulator = Emulator(rig.config, protocol, seed=seed, faults=faults, on_event=show)
-    old_term = None
+    old_term = old_int = None
     if threading.current_thread() is threading.main_thread():
         def on_term(signum, frame):
             raise _Stop()
 
         old_term = signal.signal(signal.SIGTERM, on_term)
+        # Ctrl-C stops serving even when started in the background of a script (which ignores SIGINT)
+        old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         emulator.start()
         try:
@@ -97,6 +99,7 @@ def serve(
         emulator.stop()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+            signal.signal(signal.SIGINT, old_int)
     if not quiet:
         heard = ", ".join(f"{k} x{v}" for k, v in sorted(emulator.received.items())) or "nothing"
         out.print(f"stopped; the board received: {heard}", markup=False)

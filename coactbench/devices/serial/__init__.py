@@ -64,7 +64,7 @@ def max_sample_rate(rig: RigConfig, board_res_deg: float, board_max_rate_hz: flo
 def open_serial_rig(rig: Rig | RigConfig):
     """Open the real rig's devices from the rig file's `connection` part (a RigDevices)."""
     from ..base import RigDevices
-    from ..sim.devices import PacedClock
+    from .clock import WallClock
     from .usm import CoactLinkEncoder
 
     config = rig.config if isinstance(rig, Rig) else rig
@@ -87,7 +87,7 @@ def open_serial_rig(rig: Rig | RigConfig):
         usm=usm,
         link_encoder=CoactLinkEncoder(usm),
         force_sensor=force,
-        clock=PacedClock(world=None),  # the rig's time is the wall clock
+        clock=WallClock(),  # the rig's time is the wall clock
         identities=[usm.identify(), force.identify()],
         link_stats={"usm": usm.stats, "force_sensor": force.stats},
         max_sample_hz=hz,

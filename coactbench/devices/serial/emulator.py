@@ -71,7 +71,7 @@ class Faults:
         for name, rate in (("--drop-rate", self.drop_rate), ("--corrupt-rate", self.corrupt_rate)):
             if not 0.0 <= rate <= 1.0:
                 out.append(f"{name}: {rate:g} is not a probability between 0 and 1")
-        if self.drop_rate + self.corrupt_rate > 1.0:
+        if not out and self.drop_rate + self.corrupt_rate > 1.0:
             out.append(f"--drop-rate + --corrupt-rate: {self.drop_rate + self.corrupt_rate:g} exceeds 1")
         if self.disconnect_after_s is not None and not self.disconnect_after_s > 0:
             out.append(f"--disconnect-after: {self.disconnect_after_s:g} s must be more than 0")
