@@ -1,0 +1,87 @@
+"""Tick lateness of `run --device serial` over the emulator's ptys, at 100 Hz and 1000 Hz.
+
+The emulator runs as its own process (`coactbench sim serve`), as a board would; the run
+happens in this process through open_serial_rig and the runner. Prints, per sample rate,
+the tick lateness p50 / p99 / max, the run's wall time and the link statistics.
+Nothing is asserted: the figures depend on the machine and on what else runs on it.
+
+    python benchmarks/bench_serial_timing.py [--seconds 3] [--rates 100,1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+STEP = """\
+kind: step
+name: bench-step-{hz}
+command_hz: 100
+sample_hz: {hz}
+settle_s: 0.2
+amplitudes_deg: [1, 4, 8]
+hold_s: {hold_s}
+return_to_zero: true
+"""
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=3.0, help="length of each run (s)")
+    parser.add_argument("--rates", default="100,1000", help="sample rates to measure, comma-separated (Hz)")
+    args = parser.parse_args()
+
+    from coactbench.devices.serial import open_serial_rig
+    from coactbench.protocol import protocol_from_text
+    from coactbench.rig import load_rig
+    from coactbench.runner import run_protocol
+    from coactbench.storage import read_run
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        rig_path = tmp / "emulator-rig.yaml"
+        serve = subprocess.Popen([sys.executable, "-m", "coactbench.cli", "sim", "serve", "--write-rig", str(rig_path), "-q"],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while not rig_path.exists():
+                if serve.poll() is not None or time.monotonic() > deadline:
+                    raise SystemExit(f"sim serve did not start: {serve.communicate()}")
+                time.sleep(0.05)
+            rig = load_rig(rig_path)
+            print(f"serial timing over ptys ({os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}); "
+                  f"{args.seconds:g} s step runs, commands at 100 Hz")
+            print(f"{'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'wall s':>7}  status    link usm / force_sensor")
+            for hz in (float(r) for r in args.rates.split(",")):
+                hold_s = max((args.seconds - 0.2) / 6, 0.05)
+                loaded = protocol_from_text(STEP.format(hz=f"{hz:g}", hold_s=f"{hold_s:.3f}"), rig.config, f"<bench {hz:g} Hz>")
+                devices = open_serial_rig(rig)
+                path = tmp / f"bench-{hz:g}.h5"
+                t0 = time.perf_counter()
+                result = run_protocol(loaded, rig, devices, path, seed=0)
+                wall = time.perf_counter() - t0
+                run = read_run(path)
+                late_ms = run.samples["tick_late"] * 1000
+                stats = {k: v for k, v in run.attrs.items() if k.startswith("link_")}
+                usm = "/".join(str(stats[f"link_usm_{k}"]) for k in ("sent", "lost", "corrupted"))
+                force = "/".join(str(stats[f"link_force_sensor_{k}"]) for k in ("lost", "corrupted", "gaps"))
+                print(f"{hz:9g}  {np.percentile(late_ms, 50):7.3f}  {np.percentile(late_ms, 99):7.3f}  {late_ms.max():7.3f}  "
+                      f"{wall:7.2f}  {result.status:8}  sent/lost/corrupted {usm}; lost/corrupted/gaps {force}")
+        finally:
+            serve.send_signal(signal.SIGINT)
+            try:
+                serve.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                serve.kill()
+
+
+if __name__ == "__main__":
+    main()
