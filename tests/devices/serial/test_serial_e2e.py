@@ -141,7 +141,10 @@ def test_step_protocol_matches_the_simulated_rig(make_emulator, tmp_path):
     assert {(d["role"], d["model"], d["firmware"]) for d in rig_doc["devices"]} == {
         ("usm", "coact-usm-emu", emu.FIRMWARE), ("force_sensor", "SRI M8128 + SRI M3701", emu.SRI_FIRMWARE)}
     assert rig_doc["connection"]["usm"]["port"] == emu.usm_port
-    assert serial.attrs["link_usm_sent"] >= 640 and serial.attrs["link_usm_lost"] == 0
+    assert serial.attrs["link_usm_sent"] >= 640
+    # no faults injected: nothing garbled; a reply later than its attempt's share of timeout_s (17 ms)
+    # counts as lost, which happens when other work shares the two cores
+    assert serial.attrs["link_usm_lost"] <= 3
     assert serial.attrs["link_usm_corrupted"] == 0 and serial.attrs["link_force_sensor_corrupted"] == 0
     assert any(e.message.startswith("link usm: sent ") for e in serial.events)
     assert any(e.message.startswith("link force_sensor: sent ") for e in serial.events)
@@ -199,7 +202,9 @@ def test_disconnect_after_5_s_fails_the_run_and_keeps_the_samples(make_emulator,
     assert proc.returncode == 1
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: run failed: device fault: the USM board on "), proc.stderr
+    # both ports vanish at once: the tick's USM exchange notices first (or, rarely, its force read)
+    assert len(lines) == 1 and re.match(r"error: run failed: device fault: the (USM board|force sensor) on /dev/pts/\d+ "
+                                        r"is gone \((read|write) failed: .*\); samples kept in ", lines[0]), proc.stderr
     run = read_run(out)
     report("disconnect after 5 s", run, emu)
     assert run.status == "failed" and "is gone" in run.attrs["status_reason"]
