@@ -126,6 +126,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
     """Run one protocol to its end (or its fault) and record it in `path`; returns how it ended."""
     p = loaded.model
     if devices.max_sample_hz is not None and p.sample_hz > devices.max_sample_hz:
+        devices.close()
         raise InputError(f"{loaded.source}: sample_hz: {p.sample_hz:g} Hz is more than the links carry: "
                          f"{devices.max_sample_hz_reason}")
     cfg = rig.config
