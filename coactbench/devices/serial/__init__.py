@@ -64,7 +64,7 @@ def max_sample_rate(rig: RigConfig, board_res_deg: float, board_max_rate_hz: flo
 def open_serial_rig(rig: Rig | RigConfig):
     """Open the real rig's devices from the rig file's `connection` part (a RigDevices)."""
     from ..base import RigDevices
-    from .clock import WallClock
+    from ..clock import WallClock
     from .usm import CoactLinkEncoder
 
     config = rig.config if isinstance(rig, Rig) else rig

@@ -6,10 +6,9 @@ fast as possible (VirtualClock) or paced at wall-clock speed (PacedClock, `--rea
 
 from __future__ import annotations
 
-import time
-
 from ...rig import RigConfig
 from ..base import DeviceIdentity, RigDevices, UsmFeedback
+from ..clock import WallClock
 from .hand import make_hand
 from .world import World
 
@@ -96,28 +95,17 @@ class VirtualClock:
         return self.world.t_s
 
 
-class PacedClock:
+class PacedClock(WallClock):
     """Simulated time paced at wall-clock speed; lateness is measured against the wall clock."""
 
-    def __init__(self, world: World | None = None):
+    def __init__(self, world: World):
+        super().__init__()
         self.world = world
-        self.t0 = time.perf_counter()
-
-    def start(self) -> None:
-        self.t0 = time.perf_counter()
 
     def wait_until(self, t_s: float) -> float:
-        deadline = self.t0 + t_s
-        now = time.perf_counter()
-        if now < deadline:
-            time.sleep(deadline - now)
-            now = time.perf_counter()
-        if self.world is not None:
-            self.world.advance_to(t_s)
-        return max(0.0, now - deadline)
-
-    def now_s(self) -> float:
-        return time.perf_counter() - self.t0
+        late = super().wait_until(t_s)
+        self.world.advance_to(t_s)
+        return late
 
 
 class SimTruth:

@@ -1,4 +1,4 @@
-"""The serial rig's clock: the wall clock (time.perf_counter), which the hardware runs on."""
+"""The wall clock (time.perf_counter): the real rig runs on it, and the paced simulation follows it."""
 
 from __future__ import annotations
 
