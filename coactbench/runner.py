@@ -18,7 +18,7 @@ from typing import Callable
 
 from .controller import Controller
 from .devices.base import RigDevices, UsmFeedback
-from .errors import CoactError, DeviceError, InputError, Interrupted
+from .errors import DeviceError, InputError, Interrupted
 from .protocol import ClearanceSweepProtocol, LoadedProtocol, MlsProtocol, StepProtocol, VirtualWallProtocol
 from .rig import Rig
 from .storage import RunWriter
@@ -165,7 +165,6 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             force_sensor.start(p.sample_hz)
             usm.enable()
             clock.start()
-            link = force = None
             fb = usm.poll()
             link, force = link_enc.read_deg(), force_sensor.read_n()
             next_progress = 0.0

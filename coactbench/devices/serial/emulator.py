@@ -490,7 +490,7 @@ class Emulator:
         self.world.set_enabled(True)
         self._watchdog_tripped = False
         self._last_p = now
-        self._event("usm", f"EN 1: motor enabled" + (f" (take {self.takes} of the operator script)" if self.protocol else ""))
+        self._event("usm", "EN 1: motor enabled" + (f" (take {self.takes} of the operator script)" if self.protocol else ""))
 
     # ---- SRI M8128 --------------------------------------------------------------------------
     def _sri_answer(self, cmd: str, args: str, ok: bool = True) -> None:

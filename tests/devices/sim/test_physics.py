@@ -6,7 +6,6 @@ or against the paper's figures, never against the simulator itself.
 
 from __future__ import annotations
 
-import math
 import re
 
 import numpy as np
