@@ -200,6 +200,14 @@ def step_metrics(
             )
     if not steps:
         warnings.append("the command never changes: no steps")
+    rise_s = _median([s.rise_time_s for s in steps])
+    period_s = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    if rise_s is not None and period_s > rise_s / 3:
+        # interpolating a crossing between samples this far apart guesses rather than measures
+        warnings.append(
+            f"one sample every {period_s * 1e3:.3g} ms against a rise time of {rise_s * 1e3:.3g} ms: the delay and "
+            f"the rise are resolved only to about a sample; sample at 1 kHz or more, as the paper's step plots do"
+        )
     return StepAnalysis(
         steps=tuple(steps),
         delay_s=_median([s.delay_s for s in steps]),

@@ -128,3 +128,22 @@ def test_bad_inputs():
         step_metrics(np.arange(3.0), np.zeros(3), np.zeros(2), COUNT_DEG)
     with pytest.raises(ValueError):
         step_metrics(np.arange(3.0), np.zeros(3), np.zeros(3), 0.0)
+
+
+def test_coarse_sampling_is_flagged():
+    """At 200 Hz the 7 ms delay and 5.4 ms rise fall between samples: the analysis says so."""
+    from scipy import signal as sp_signal
+
+    ts = 0.005
+    t = np.arange(0, 0.6, ts)
+    u = np.where(t >= 0.1, 4.0, 0.0)
+    fine = np.arange(0, 0.6, 1e-5)
+    u_fine = np.where(fine >= 0.1 + 0.007, 4.0, 0.0)
+    _, y_fine, _ = sp_signal.lsim(sp_signal.lti([179.2, 41386.0], [1.0, 240.4, 43170.0]), u_fine, fine)
+    y = np.round(np.interp(t, fine, y_fine) / 0.022) * 0.022
+    coarse = step_metrics(t, u, y, 0.022)
+    assert any("resolved only to about a sample" in w for w in coarse.warnings)
+    t1 = np.arange(0, 0.6, 0.001)
+    y1 = np.round(np.interp(t1, fine, y_fine) / 0.022) * 0.022
+    fine_metrics = step_metrics(t1, np.where(t1 >= 0.1, 4.0, 0.0), y1, 0.022)
+    assert not any("resolved only" in w for w in fine_metrics.warnings)

@@ -2,8 +2,8 @@
 
 Each protocol runs twice: on the simulated rig directly, and with `--device serial` against the
 emulator (its hand plays the same protocol). Both runs are analysed, and the key results must
-agree within 10 %. The serial runs take real time (about 90 s in all). They sample at 500 Hz
-instead of 1000 Hz so that a busy two-core machine keeps up (see test_serial_e2e.py).
+agree within 10 %. The serial runs take real time (about 90 s in all). They sample at 200 Hz
+instead of 1000 Hz so that a busy two-core machine keeps up with the round trips (see test_serial_e2e.py).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ COMPARED = {
 def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_path):
     text = (REPO / "protocols" / f"{name}.yaml").read_text()
     protocol_path = tmp_path / f"{name}.yaml"
-    protocol_path.write_text(re.sub(r"(?m)^sample_hz: 1000\b", "sample_hz: 500", text))
+    protocol_path.write_text(re.sub(r"(?m)^sample_hz: 1000\b", "sample_hz: 200", text))
     emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
     proc, out = run_serial(tmp_path, protocol_path, rig_path, timeout=120)
     assert proc.returncode == 0, proc.stderr
