@@ -168,21 +168,25 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             fb = usm.poll()
             link, force = link_enc.read_deg(), force_sensor.read_n()
             next_progress = 0.0
+            # bound methods as locals: this loop runs at sample_hz for the whole run
+            wait_until, poll, set_point = clock.wait_until, usm.poll, usm.set_point
+            read_link, read_force, append, check = link_enc.read_deg, force_sensor.read_n, writer.append, supervisor.check
+            truth_sample = truth.truth_sample if truth is not None else (lambda: None)
+            sample_hz = p.sample_hz
             for k in range(n_ticks):
-                t = k / p.sample_hz
-                late = clock.wait_until(t)
+                t = k / sample_hz
+                late = wait_until(t)
                 command_tick = k % spc == 0
                 if command_tick:
                     cmd = controller.update(t, link, fb.usm_deg, force)
                     setpoint, mode = cmd.setpoint_deg, cmd.mode
-                    fb = usm.set_point(setpoint)
+                    fb = set_point(setpoint)
                 else:
-                    fb = usm.poll()
-                link = link_enc.read_deg()
-                force = force_sensor.read_n()
+                    fb = poll()
+                link = read_link()
+                force = read_force()
                 last_constraint = fb.usm_deg
-                writer.append(t, setpoint, fb.usm_deg, link, force, mode, late,
-                              truth.truth_sample() if truth is not None else None)
+                append(t, setpoint, last_constraint, link, force, mode, late, truth_sample())
                 if fb.slip and not slipping:
                     writer.event(t, "warning", f"slip: the USM was back-driven at {force[axis]:.2f} N "
                                  f"(link {link:.3f} deg, constraint {fb.usm_deg:.3f} deg)")
@@ -198,7 +202,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                     if isinstance(p, ClearanceSweepProtocol) and p.stop_on_contact:
                         reason = f"stopped on contact at {t:.3f} s (link {link:.2f} deg)"
                         break
-                supervisor.check(link, fb.usm_deg, setpoint, force, late, fb, command_tick)
+                check(link, last_constraint, setpoint, force, late, fb, command_tick)
                 if progress is not None and t >= next_progress:
                     progress(t, link, force[axis])
                     next_progress = t + progress_every_s

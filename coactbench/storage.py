@@ -98,13 +98,14 @@ class RunWriter:
         samples = self.f.create_group("samples")
         samples.attrs.update({"NX_class": "NXdata", "signal": "constraint", "axes": "t"})
         self.datasets: dict[str, h5py.Dataset] = {}
-        self.buffers: dict[str, np.ndarray] = {}
+        # rows wait as tuples: appending a tuple costs far less than writing numpy scalars
+        self.rows: list[tuple] = []
+        self.truth_rows: list[tuple[float, ...]] = []
         for name, dtype, shape, unit in CHANNELS:
             ds = samples.create_dataset(name, shape=(0, *shape), maxshape=(None, *shape),
                                         chunks=(chunk_rows, *shape), dtype=dtype)
             ds.attrs["units"] = unit
             self.datasets[name] = ds
-            self.buffers[name] = np.zeros((chunk_rows, *shape), dtype=dtype)
         self.truth_names = dict(truth_names or {})
         if self.truth_names:
             truth = self.f.create_group("truth")
@@ -113,14 +114,12 @@ class RunWriter:
                 ds = truth.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(chunk_rows,), dtype="<f8")
                 ds.attrs["units"] = unit
                 self.datasets["truth/" + name] = ds
-            self.truth_buffer = np.zeros((chunk_rows, len(self.truth_names)))
         self.events_ds = self.f.create_dataset("events", shape=(0,), maxshape=(None,), chunks=(64,), dtype=_EVENT_LIVE)
         self.events_ds.attrs["units"] = "t: s"
         self.events: list[Event] = []
         self._pending_events = 0
         self.f.swmr_mode = True
         self.n_rows = 0  # rows written to the file
-        self.n_buf = 0  # rows waiting in the buffers
         self.hashers = {name: hashlib.sha256() for name in HASHED}
         self._last_flush = time.monotonic()
         self.closed = False
@@ -128,19 +127,10 @@ class RunWriter:
     def append(self, t: float, command: float, constraint: float, link: float,
                force: tuple[float, float, float], mode: int, tick_late: float,
                truth: tuple[float, ...] | None = None) -> None:
-        i = self.n_buf
-        b = self.buffers
-        b["t"][i] = t
-        b["command"][i] = command
-        b["constraint"][i] = constraint
-        b["link"][i] = link
-        b["force"][i] = force
-        b["mode"][i] = mode
-        b["tick_late"][i] = tick_late
+        self.rows.append((t, command, constraint, link, force[0], force[1], force[2], mode, tick_late))
         if truth is not None and self.truth_names:
-            self.truth_buffer[i] = truth
-        self.n_buf = i + 1
-        if self.n_buf == self.chunk or time.monotonic() - self._last_flush >= self.flush_s:
+            self.truth_rows.append(truth)
+        if len(self.rows) >= self.chunk or time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
 
     def event(self, t: float, level: str, message: str) -> None:
@@ -149,22 +139,28 @@ class RunWriter:
 
     def flush(self) -> None:
         """Write buffered rows and events to the file and make them durable for readers."""
-        n = self.n_buf
+        n = len(self.rows)
         if n:
             start, stop = self.n_rows, self.n_rows + n
+            table = np.array(self.rows, dtype="<f8")
+            columns = {"t": table[:, 0], "command": table[:, 1], "constraint": table[:, 2], "link": table[:, 3],
+                       "force": table[:, 4:7], "mode": table[:, 7].astype("u1"), "tick_late": table[:, 8]}
             for name, _, shape, _ in CHANNELS:
                 ds = self.datasets[name]
                 ds.resize((stop, *shape))
-                data = self.buffers[name][:n]
+                data = np.ascontiguousarray(columns[name])
                 ds[start:stop] = data
                 if name in self.hashers:
-                    self.hashers[name].update(np.ascontiguousarray(data).tobytes())
-            for j, tname in enumerate(self.truth_names):
-                ds = self.datasets["truth/" + tname]
-                ds.resize((stop,))
-                ds[start:stop] = self.truth_buffer[:n, j]
+                    self.hashers[name].update(data.tobytes())
+            if self.truth_rows:
+                truth = np.array(self.truth_rows, dtype="<f8")
+                for j, tname in enumerate(self.truth_names):
+                    ds = self.datasets["truth/" + tname]
+                    ds.resize((stop,))
+                    ds[start:stop] = truth[:, j]
             self.n_rows = stop
-            self.n_buf = 0
+            self.rows.clear()
+            self.truth_rows.clear()
         if self._pending_events:
             new = self.events[-self._pending_events:]
             old = self.events_ds.shape[0]
