@@ -121,6 +121,10 @@ def test_sigkill_after_3_s_keeps_every_sample_older_than_1_s(tmp_path):
     # and `show` reads it, reporting it as interrupted
     shown = subprocess.run([sys.executable, "-m", "coactbench.cli", "show", str(out)], capture_output=True, text=True)
     assert shown.returncode == 0 and "interrupted" in shown.stdout
+    # and `analyze` works on what was kept, saying the run was interrupted
+    analysed = subprocess.run([sys.executable, "-m", "coactbench.cli", "analyze", str(out)], capture_output=True, text=True)
+    assert analysed.returncode == 0, analysed.stderr
+    assert "status is interrupted" in analysed.stderr
 
 
 def test_ctrl_c_aborts_keeps_samples_and_exits_130(tmp_path):
