@@ -326,7 +326,7 @@ def physics_problems(model, rig: RigConfig, doc: LoadedYaml) -> tuple[list[str],
             errors.append(at(("shift_period_s",), f"{model.shift_period_s:g} s must be a whole number of command periods ({step_s:g} s)"))
         band_hz = 1.0 / (3.0 * model.shift_period_s)
         cutoff_hz = rig_cutoff_hz(rig)
-        if band_hz <= cutoff_hz:
+        if cutoff_hz is not None and band_hz <= cutoff_hz:
             warnings.append(at(("shift_period_s",), f"Eq. 1 fails: 1/(3*shift_period) = {band_hz:.1f} Hz does not exceed the "
                                f"rig's cut-off {cutoff_hz:.1f} Hz, so the MLS under-excites the top of the band"))
         if model.amplitude_deg > rig.geometry.link_range_deg:
@@ -369,16 +369,12 @@ def physics_problems(model, rig: RigConfig, doc: LoadedYaml) -> tuple[list[str],
     return errors, warnings
 
 
-def rig_cutoff_hz(rig: RigConfig) -> float:
-    """-3 dB frequency of the rig's identified T(s) (magnitude only, delay does not change it)."""
-    import numpy as np
+def rig_cutoff_hz(rig: RigConfig) -> float | None:
+    """-3 dB frequency of the rig's identified T(s) (the delay does not change it); None if it never falls 3 dB."""
+    from .analysis.sysid import cutoff_hz
 
     tf = rig.usm.transfer_function
-    f = np.logspace(-2, 3.5, 4000)
-    s = 2j * np.pi * f
-    mag = np.abs(np.polyval(tf.num, s) / np.polyval(tf.den, s))
-    below = np.nonzero(mag < abs(tf.dc_gain) / math.sqrt(2))[0]
-    return float(f[below[0]]) if below.size else float(f[-1])
+    return cutoff_hz(tf.num, tf.den)
 
 
 def rig_settling_time_s(rig: RigConfig) -> float:
