@@ -9,7 +9,7 @@ hands off (step, mls), band-limited random motion (free_space), growing sinusoid
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -22,8 +22,7 @@ from ...protocol import (
 )
 
 
-@dataclass
-class HandTarget:
+class HandTarget(NamedTuple):
     """Where the hand pulls the link (rad) and how fast that point moves (rad/s)."""
 
     position_rad: float

@@ -78,6 +78,7 @@ class World:
         self.n = a.shape[0]
         self.c = [float(v) for v in c[0]]
         self._plant_cache: dict[int, tuple[list[list[float]], list[float]]] = {}
+        self._last_plant_k, self._last_plant = -1, ([], [])  # the tick length almost never changes
         self.x = [0.0] * self.n
         self.delay_steps = int(round(sim.plant.delay_s / self.dt))
         self.u_delayed = 0.0  # the setpoint the plant sees now (after the delay)
@@ -132,11 +133,14 @@ class World:
         self.pending.clear()
 
     def _plant(self, k: int) -> tuple[list[list[float]], list[float]]:
+        if k == self._last_plant_k:
+            return self._last_plant
         cached = self._plant_cache.get(k)
         if cached is None:
             phi, gamma = _zoh(*self._plant_ab, k * self.dt)
             cached = ([list(map(float, row)) for row in phi], [float(v) for v in gamma])
             self._plant_cache[k] = cached
+        self._last_plant_k, self._last_plant = k, cached
         return cached
 
     def _link_exact(self, k: int, attached_hand: bool) -> tuple:
