@@ -6,6 +6,8 @@ map a pydantic error location (a tuple of keys and indices) back to the line it 
 
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -64,10 +66,18 @@ _TAG_NAMES = {
 }
 
 
+_PLAIN_KEY = re.compile(r"^[A-Za-z0-9_\-]+$")
+
+
 def _dotted(path: tuple) -> str:
     out = ""
     for part in path:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+        if isinstance(part, int):
+            out += f"[{part}]"
+            continue
+        # a key with spaces, dots or control characters is quoted so the message stays one line
+        name = str(part) if _PLAIN_KEY.match(str(part)) else repr(str(part))
+        out += f".{name}" if out else name
     return out or "(document)"
 
 
