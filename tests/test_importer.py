@@ -76,3 +76,33 @@ def test_bad_mapping_is_input_error(tmp_path, capsys):
     assert "does not have" in capsys.readouterr().err
     assert main(["import", str(csv_path), "--kind", "bogus", "-o", str(tmp_path / "x.h5")]) == 2
     assert not (tmp_path / "x.h5").exists()
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+cells = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(repr), st.text(max_size=5),
+                  st.integers(-5, 5).map(str))
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(header=st.lists(st.sampled_from(["t", "command", "constraint", "link", "force_z", "x", "t"]), min_size=1,
+                       max_size=5),
+       rows=st.lists(st.lists(cells, min_size=0, max_size=6), max_size=40))
+def test_arbitrary_csv_is_a_run_or_one_clear_error(tmp_path_factory, header, rows):
+    from coactbench.errors import InputError
+    from coactbench.importer import import_csv
+    from coactbench.rig import load_rig
+
+    folder = tmp_path_factory.mktemp("fuzz")
+    csv_path = folder / "data.csv"
+    csv_path.write_text(",".join(header) + "\n" + "\n".join(",".join(r) for r in rows) + "\n")
+    out = folder / "run.h5"
+    try:
+        import_csv(csv_path, "mls", out, load_rig(), mapping={})
+    except InputError as exc:
+        message = str(exc)
+        assert "\n" not in message and message.startswith(f"{csv_path}:"), message
+        assert not out.exists()
+    else:
+        assert read_run(out).n >= 20
