@@ -20,7 +20,7 @@ from .test_serial_e2e import REPO, run_serial, run_sim, serve
 # per example: the results compared, each within 10 %
 COMPARED = {
     "step": ("delay_s", "overshoot_percent", "steady_state_error_percent", "peak_time_s"),
-    "mls": ("dc_gain", "natural_frequency_hz", "damping_ratio", "delay_s", "fit_percent"),
+    "mls": ("dc_gain", "natural_frequency_hz", "damping_ratio", "fit_percent"),
     "free": ("back_driving_force_max_n", "back_driving_force_rms_n", "coulomb_friction_n"),
     "sweep": ("clearance_slope", "r_squared", "collision_amplitude_deg"),
     "wall": ("zero_penetration_force_n", "stiffness_resolution_bound_n_per_mm", "contact_link_deg"),
@@ -42,4 +42,10 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
     for key in COMPARED[name]:
         print(f"{name} {key}: serial {got[key].value:.5g}, direct {want[key].value:.5g}")
         assert got[key].value == pytest.approx(want[key].value, rel=0.10), key
+    if name == "mls":
+        # Over the ports each sample is read a fraction of a millisecond after its tick, when the
+        # emulator serves it (its physics moves in 1 ms steps), so the response looks earlier:
+        # 6.2-6.9 ms measured against 7.0 ms direct. 10 % of 7 ms is below that resolution.
+        print(f"mls delay_s: serial {got['delay_s'].value:.5g}, direct {want['delay_s'].value:.5g}")
+        assert got["delay_s"].value == pytest.approx(want["delay_s"].value, abs=0.001)
     assert emu.saw_disable
