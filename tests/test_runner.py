@@ -1,0 +1,69 @@
+"""The runner's supervisor and its way out: every trip ends in a safe stop and a marked file."""
+
+from __future__ import annotations
+
+import pytest
+
+from coactbench.devices.base import UsmFeedback
+from coactbench.devices.sim.devices import build_sim_rig
+from coactbench.errors import DeviceError
+from coactbench.protocol import load_protocol
+from coactbench.runner import EffectiveSafety, SafetyTrip, Supervisor, run_protocol
+from coactbench.storage import read_run
+from tests.conftest import PROTOCOLS
+
+OK = UsmFeedback(0.0, 0.0, 0.0, True)
+
+
+def _supervisor(paper_rig, late_s=0.05):
+    protocol = load_protocol(PROTOCOLS / "wall.yaml", paper_rig.config).model
+    return Supervisor(EffectiveSafety.of(paper_rig, protocol), 100.0, late_s)
+
+
+@pytest.mark.parametrize("args, what", [
+    ((60.0, 0.0, 0.0, (0, 0, 0), 0.0, OK, False), "link at 60.00 deg"),
+    ((0.0, -56.0, 0.0, (0, 0, 0), 0.0, OK, False), "constraint at -56.00 deg"),
+    ((0.0, 0.0, 0.0, (20, 0, 25), 0.0, OK, False), "force 32.02 N exceeds 30 N"),
+    ((0.0, 0.0, 16.0, (0, 0, 0), 0.0, OK, False), "following error 16.00 deg"),
+    ((0.0, 0.0, 0.0, (0, 0, 0), 0.06, OK, False), "loop overrun: a tick started 60 ms late"),
+])
+def test_each_limit_trips(paper_rig, args, what):
+    with pytest.raises(SafetyTrip, match=what):
+        _supervisor(paper_rig).check(*args)
+
+
+def test_speed_is_judged_over_a_command_period(paper_rig):
+    s = _supervisor(paper_rig)
+    s.check(0.0, 0.0, 0.0, (0, 0, 0), 0.0, OK, True)
+    with pytest.raises(SafetyTrip, match="link speed 800 deg/s exceeds 720"):
+        s.check(8.0, 8.0, 8.0, (0, 0, 0), 0.0, OK, True)
+
+
+@pytest.mark.parametrize("feedback, what", [
+    (UsmFeedback(0.0, 0.0, 0.0, False, watchdog_tripped=True), "watchdog"),
+    (UsmFeedback(0.0, 0.0, 0.0, True, encoder_fault=True), "encoder fault"),
+    (UsmFeedback(0.0, 0.0, 0.0, False), "disabled the motor"),
+])
+def test_device_flags_are_faults(paper_rig, feedback, what):
+    with pytest.raises(DeviceError, match=what):
+        _supervisor(paper_rig).check(0.0, 0.0, 0.0, (0, 0, 0), 0.0, feedback, False)
+
+
+def test_lateness_without_a_limit_is_recorded_not_judged(paper_rig):
+    _supervisor(paper_rig, late_s=None).check(0.0, 0.0, 0.0, (0, 0, 0), 5.0, OK, False)
+
+
+def test_an_overrun_on_a_device_that_has_a_limit_stops_the_run_safely(tmp_path, paper_rig):
+    loaded = load_protocol(PROTOCOLS / "step.yaml", paper_rig.config)
+    devices = build_sim_rig(paper_rig.config, loaded.model, 0)
+    devices.max_tick_late_s = 0.05
+    clock_wait = devices.clock.wait_until
+    devices.clock.wait_until = lambda t: clock_wait(t) + (0.2 if t >= 1.0 else 0.0)
+    path = tmp_path / "late.h5"
+    result = run_protocol(loaded, paper_rig, devices, path, seed=0)
+    assert result.status == "aborted" and result.reason.startswith("loop overrun: a tick started 200 ms late")
+    run = read_run(path)
+    assert run.attrs["status"] == "aborted"
+    assert run.samples["t"][-1] == pytest.approx(1.0)
+    assert "safe stop: USM held and disabled" in [e.message for e in run.events]
+    assert not devices.clock.world.enabled  # the motor is off
