@@ -23,9 +23,6 @@ from .protocol import ClearanceSweepProtocol, LoadedProtocol, MlsProtocol, StepP
 from .rig import Rig
 from .storage import RunWriter
 
-# a tick later than this means the loop cannot keep up: the board's watchdog would trip
-MAX_TICK_LATE_S = 0.05
-
 
 class SafetyTrip(Exception):
     """A safety limit tripped; the run is aborted with this reason."""
@@ -54,9 +51,10 @@ class EffectiveSafety:
 class Supervisor:
     """Independent of the control law: judges every tick against the safety limits."""
 
-    def __init__(self, limits: EffectiveSafety, command_hz: float):
+    def __init__(self, limits: EffectiveSafety, command_hz: float, max_tick_late_s: float | None):
         self.limits = limits
         self.command_hz = command_hz
+        self.max_tick_late_s = max_tick_late_s if max_tick_late_s is not None else math.inf
         self._max_force_sq = limits.max_force_n ** 2
         self._link_at_last_command: float | None = None
 
@@ -80,8 +78,9 @@ class Supervisor:
         if abs(setpoint_deg - constraint_deg) > lim.max_following_error_deg:
             raise SafetyTrip(f"limit: following error {abs(setpoint_deg - constraint_deg):.2f} deg exceeds "
                              f"{lim.max_following_error_deg:g} deg")
-        if late_s > MAX_TICK_LATE_S:
-            raise SafetyTrip(f"loop overrun: a tick started {late_s * 1000:.0f} ms late (more than {MAX_TICK_LATE_S * 1000:.0f} ms)")
+        if late_s > self.max_tick_late_s:
+            raise SafetyTrip(f"loop overrun: a tick started {late_s * 1000:.0f} ms late "
+                             f"(more than {self.max_tick_late_s * 1000:.0f} ms)")
         if command_tick:
             if self._link_at_last_command is not None:
                 speed = abs(link_deg - self._link_at_last_command) * self.command_hz
@@ -141,7 +140,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
         truth_names=devices.truth.truth_names() if devices.truth is not None else None,
     )
     controller = Controller(p, cfg)
-    supervisor = Supervisor(EffectiveSafety.of(rig, p), p.command_hz)
+    supervisor = Supervisor(EffectiveSafety.of(rig, p), p.command_hz, devices.max_tick_late_s)
     contact = _ContactWatch(cfg.geometry.max_clearance_deg, cfg.link_encoder.resolution_deg)
     watch_contact = not isinstance(p, (StepProtocol, MlsProtocol))
     axis = cfg.force_sensor.axis_index

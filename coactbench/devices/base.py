@@ -137,6 +137,9 @@ class RigDevices:
     # the highest sample rate the links can carry (None: no limit), and why, in numbers
     max_sample_hz: float | None = None
     max_sample_hz_reason: str = ""
+    # how late a tick may start before the supervisor stops the run (None: lateness harms nothing,
+    # as on the simulated rig, whose physics waits for the loop); the real board's watchdog sets it
+    max_tick_late_s: float | None = 0.05
 
     def close(self) -> None:
         for closer in (self.force_sensor.close, self.usm.close):

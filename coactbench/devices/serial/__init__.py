@@ -92,4 +92,6 @@ def open_serial_rig(rig: Rig | RigConfig):
         link_stats={"usm": usm.stats, "force_sensor": force.stats},
         max_sample_hz=hz,
         max_sample_hz_reason=reason,
+        # a tick later than the board's watchdog would find the motor already disabled
+        max_tick_late_s=usm.config.watchdog_ms / 1000.0,
     )

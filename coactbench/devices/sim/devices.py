@@ -139,4 +139,6 @@ def build_sim_rig(rig: RigConfig, protocol_model, seed: int, realtime: bool = Fa
         clock=clock,
         truth=SimTruth(world),
         identities=[usm.identify(), force.identify()],
+        # the simulated physics waits for the loop: a late tick (paced runs on a busy machine) only lags
+        max_tick_late_s=None,
     )
