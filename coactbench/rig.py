@@ -9,11 +9,13 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from .yamlio import LoadedYaml, load_model, parse_yaml_text, read_yaml_file
 
 BUILTIN_RIG = "paper-usm"
+# the wire protocol each device's driver speaks (DESIGN 7)
+WIRE_PROTOCOLS = {"usm": "coact-usm/1", "force_sensor": "sri-m8128"}
 
 
 class _Strict(BaseModel):
@@ -96,18 +98,12 @@ class Connection(_Strict):
     usm: Port = Port(protocol="coact-usm/1")
     force_sensor: Port = Port(protocol="sri-m8128")
 
-    @field_validator("usm")
+    @field_validator("usm", "force_sensor")
     @classmethod
-    def _usm_protocol(cls, port: Port) -> Port:
-        if port.protocol != "coact-usm/1":
-            raise ValueError(f"unsupported protocol {port.protocol!r}; this driver speaks 'coact-usm/1'")
-        return port
-
-    @field_validator("force_sensor")
-    @classmethod
-    def _force_protocol(cls, port: Port) -> Port:
-        if port.protocol != "sri-m8128":
-            raise ValueError(f"unsupported protocol {port.protocol!r}; this driver speaks 'sri-m8128'")
+    def _protocol(cls, port: Port, info: ValidationInfo) -> Port:
+        spoken = WIRE_PROTOCOLS[info.field_name]
+        if port.protocol != spoken:
+            raise ValueError(f"unsupported protocol {port.protocol!r}; this driver speaks {spoken!r}")
         return port
 
 
