@@ -131,7 +131,7 @@ def analysis_document(run: RunData, analysis: RunAnalysis) -> dict[str, Any]:
         "format_version": ANALYSIS_FORMAT_VERSION,
         "run_id": run.attrs.get("run_id", ""),
         "run_file": run.path.name,
-        "samples_sha256": run.attrs.get("samples_sha256") or run.computed_samples_sha256(),
+        "samples_sha256": run.samples_sha256,
         "kind": analysis.kind,
         "status": run.status,
         "software_version": __version__,

@@ -226,6 +226,11 @@ class RunData:
     def computed_samples_sha256(self) -> str:
         return samples_sha256(self.samples)
 
+    @property
+    def samples_sha256(self) -> str:
+        """The recorded hash, or, for a file its writer never closed, the hash of what it holds."""
+        return str(self.attrs.get("samples_sha256") or self.computed_samples_sha256())
+
 
 def samples_sha256(samples: dict[str, np.ndarray]) -> str:
     outer = hashlib.sha256()

@@ -33,7 +33,7 @@ def is_current(run_path: Path) -> bool:
         run = read_run(run_path, with_truth=False)
     except (ValueError, OSError, InputError):
         return False
-    return doc.get("samples_sha256") == (run.attrs.get("samples_sha256") or run.computed_samples_sha256())
+    return doc.get("samples_sha256") == run.samples_sha256
 
 
 def _pending_runs(folder: Path) -> list[Path]:

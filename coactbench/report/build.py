@@ -67,8 +67,6 @@ class ReportWritten:
 # ----------------------------------------------------------------------------- loading
 
 
-def run_samples_sha256(run: RunData) -> str:
-    return str(run.attrs.get("samples_sha256") or run.computed_samples_sha256())
 
 
 def read_analysis(run_path: Path) -> dict[str, Any] | None:
@@ -92,7 +90,7 @@ def load_report_run(run_path: Path | str) -> ReportRun:
     doc = read_analysis(run_path)
     if doc is None:
         raise InputError(f"{run_path}: the run has no analysis yet; run `coactbench analyze {run_path}` first")
-    if doc.get("samples_sha256") != run_samples_sha256(run):
+    if doc.get("samples_sha256") != run.samples_sha256:
         raise InputError(f"{run_path}: its analysis file {analysis_path(run_path).name} was made from other samples "
                          f"(samples_sha256 differs); run `coactbench analyze {run_path}` first")
     return ReportRun(run_path, run, doc)
@@ -106,7 +104,7 @@ def analysed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
     for path in sorted(folder.glob("*.h5")):
         try:
             doc = read_analysis(path)
-            current = doc is not None and doc.get("samples_sha256") == run_samples_sha256(read_run(path, with_truth=False))
+            current = doc is not None and doc.get("samples_sha256") == read_run(path, with_truth=False).samples_sha256
         except InputError:
             current = False
         (good if current else other).append(path)
@@ -367,7 +365,7 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
                            f" on {_text(a.get('host'))}"),
         ("software (analysis)", f"coactbench {_text(doc.get('software_version'))}, {_text(doc.get('created_utc'))}"),
         ("protocol sha256", _text(a.get("protocol_sha256"))),
-        ("samples sha256", run_samples_sha256(run)),
+        ("samples sha256", run.samples_sha256),
     ]
     events = [{"t": f"{e.t:.3f}", "level": e.level, "message": e.message} for e in run.events[:MAX_EVENTS]]
     return {
