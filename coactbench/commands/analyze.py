@@ -12,7 +12,7 @@ from rich.table import Table
 
 from ..analyze import analysis_document, analyze_run
 from ..errors import InputError, LimitFailed
-from ..storage import analysis_path, read_run, write_json_atomic
+from ..storage import RunData, analysis_path, read_run, write_json_atomic
 
 console = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -23,23 +23,23 @@ def register(app: typer.Typer) -> None:
     app.command("analyze")(analyze)
 
 
-def is_current(run_path: Path) -> bool:
+def is_current(run: RunData) -> bool:
     """Whether the run has an analysis file made from exactly its samples."""
-    target = analysis_path(run_path)
+    target = analysis_path(run.path)
     if not target.exists():
         return False
     try:
         doc = json.loads(target.read_text(encoding="utf-8"))
-        run = read_run(run_path, with_truth=False)
-    except (ValueError, OSError, InputError):
+    except (ValueError, OSError):
         return False
-    return doc.get("samples_sha256") == run.samples_sha256
+    return isinstance(doc, dict) and doc.get("samples_sha256") == run.samples_sha256
 
 
-def _pending_runs(folder: Path) -> list[Path]:
+def _pending_runs(folder: Path) -> list[RunData]:
     if not folder.is_dir():
         raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
-    return [p for p in sorted(folder.glob("*.h5")) if not is_current(p)]
+    runs = (read_run(p) for p in sorted(folder.glob("*.h5")))
+    return [run for run in runs if not is_current(run)]
 
 
 def analyze(
@@ -48,11 +48,10 @@ def analyze(
     as_json: bool = typer.Option(False, "--json", help="Print {\"analyses\": [...]} on stdout and nothing else."),
 ) -> None:
     """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json."""
-    paths = list(run_files) if run_files else _pending_runs(Path("runs"))
-    if not paths and not as_json:
-        console.print("nothing to analyse: every run in runs/ has a current analysis")
     # read and check every file before writing anything, so bad input leaves no partial work
-    runs = [read_run(p) for p in paths]
+    runs = [read_run(p) for p in run_files] if run_files else _pending_runs(Path("runs"))
+    if not runs and not as_json:
+        console.print("nothing to analyse: every run in runs/ has a current analysis")
     documents = []
     failed = []
     for run in runs:
