@@ -88,8 +88,9 @@ def _render(run, doc) -> None:
     status = run.status
     title = f"{run.path}  [{doc['kind']}]" + ("" if status == "complete" else f"  status: {status}")
     table = Table(title=title, title_justify="left")
-    for col in ("result", "value", "unit", "95 % interval", "limit", "verdict"):
-        table.add_column(col, justify="right" if col == "value" else "left", no_wrap=col in ("result", "value"))
+    for col in ("result", "value", "unit", "95 % CI", "limit", "verdict"):
+        table.add_column(col, justify="right" if col == "value" else "left",
+                         no_wrap=col in ("result", "value", "verdict"))
     for name, r in doc["results"].items():
         value = r["value"]
         if isinstance(value, (list, dict)):
