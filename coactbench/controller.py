@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -59,13 +60,10 @@ def excitation_deg(protocol, t_s: float) -> float | None:
     return None
 
 
-_MLS_CACHE: dict[int, np.ndarray] = {}
-
-
+@functools.lru_cache(maxsize=None)
 def _mls(bits: int) -> np.ndarray:
-    if bits not in _MLS_CACHE:
-        _MLS_CACHE[bits] = mls_sequence(bits)
-    return _MLS_CACHE[bits]
+    # the excitation is read at every command tick: generate each sequence once
+    return mls_sequence(bits)
 
 
 class Controller:

@@ -19,7 +19,6 @@ import json
 import os
 import platform
 import socket
-
 import tempfile
 import time
 import uuid
