@@ -10,8 +10,6 @@ hold the constraint where it is, disable the USM, then close the file with its s
 from __future__ import annotations
 
 import math
-import signal
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -19,6 +17,7 @@ from typing import Callable
 from .controller import Controller
 from .devices.base import RigDevices, UsmFeedback
 from .errors import DeviceError, InputError, Interrupted
+from .interrupts import StopRequests
 from .protocol import ClearanceSweepProtocol, LoadedProtocol, MlsProtocol, StepProtocol, VirtualWallProtocol
 from .rig import Rig
 from .storage import RunWriter
@@ -28,8 +27,8 @@ class SafetyTrip(Exception):
     """A safety limit tripped; the run is aborted with this reason."""
 
 
-class _Terminated(BaseException):
-    """SIGTERM: treated like Ctrl-C."""
+class _StopRequested(Exception):
+    """Ctrl-C or SIGTERM was asked for; the message says which."""
 
 
 @dataclass(frozen=True)
@@ -154,8 +153,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
     setpoint = 0.0
     placement_logged = False
     slipping = False
-    old_term = _install_sigterm()
-    try:
+    with StopRequests() as stops:
         try:
             for identity in devices.identities:
                 writer.event(0.0, "info", f"{identity.role}: {identity.model} serial {identity.serial} firmware {identity.firmware}")
@@ -173,6 +171,8 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             truth_sample = truth.truth_sample if truth is not None else (lambda: None)
             sample_hz = p.sample_hz
             for k in range(n_ticks):
+                if stops.reason is not None:
+                    raise _StopRequested(stops.reason)
                 t = k / sample_hz
                 late = wait_until(t)
                 command_tick = k % spc == 0
@@ -208,9 +208,10 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
         except SafetyTrip as exc:
             status, reason = "aborted", str(exc)
             writer.event(t, "error", f"abort: {exc}")
-        except (KeyboardInterrupt, _Terminated) as exc:
+        except (KeyboardInterrupt, _StopRequested) as exc:
+            # a second Ctrl-C raises KeyboardInterrupt wherever the loop was
             status = "aborted"
-            reason = "interrupted by the user (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else "terminated (SIGTERM)"
+            reason = str(exc) if isinstance(exc, _StopRequested) else "interrupted by the user (Ctrl-C)"
             writer.event(t, "error", f"abort: {reason}")
         except DeviceError as exc:
             status, reason = "failed", f"device fault: {exc}"
@@ -227,8 +228,6 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                 writer.event(t, "info", f"link {name}: " + ", ".join(f"{k} {v}" for k, v in stats.as_dict().items()))
             writer.close(status, reason, extra)
             devices.close()
-    finally:
-        _restore_sigterm(old_term)
     result = RunResult(path, status, reason, writer.n_rows, writer.n_rows / p.sample_hz)
     if status == "aborted" and reason.startswith(("interrupted", "terminated")):
         raise Interrupted(f"{reason}; run saved to {path} (status aborted)")
@@ -250,18 +249,3 @@ def _safe_stop(devices: RigDevices, hold_deg: float, writer: RunWriter, t: float
         devices.force_sensor.stop()
     except BaseException:
         pass
-
-
-def _install_sigterm():
-    if threading.current_thread() is not threading.main_thread():
-        return None
-
-    def handler(signum, frame):
-        raise _Terminated()
-
-    return signal.signal(signal.SIGTERM, handler)
-
-
-def _restore_sigterm(old) -> None:
-    if old is not None:
-        signal.signal(signal.SIGTERM, old)

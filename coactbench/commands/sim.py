@@ -6,8 +6,6 @@ it, write the rig file pointing at its ptys, print what it sees until Ctrl-C.
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
 from pathlib import Path
 from typing import Optional
@@ -16,6 +14,7 @@ import typer
 from rich.console import Console
 
 from ..errors import DeviceError, InputError
+from ..interrupts import StopRequests
 
 sim_app = typer.Typer(name="sim", help="The simulated rig behind serial ports (pseudo-terminals).", no_args_is_help=True)
 out = Console(highlight=False, soft_wrap=True)
@@ -24,10 +23,6 @@ out = Console(highlight=False, soft_wrap=True)
 def register(app: typer.Typer) -> None:
     if not any(group.typer_instance is sim_app for group in app.registered_groups):
         app.add_typer(sim_app, name="sim")
-
-
-class _Stop(BaseException):
-    """SIGTERM: stop serving, like Ctrl-C."""
 
 
 @sim_app.command("serve")
@@ -68,38 +63,31 @@ def serve(
             out.print(str(event), markup=False)
 
     emulator = Emulator(rig.config, protocol, seed=seed, faults=faults, on_event=show)
-    old_term = old_int = None
-    if threading.current_thread() is threading.main_thread():
-        def on_term(signum, frame):
-            raise _Stop()
-
-        old_term = signal.signal(signal.SIGTERM, on_term)
-        # Ctrl-C stops serving even when started in the background of a script (which ignores SIGINT)
-        old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        emulator.start()
+    # Ctrl-C and SIGTERM stop serving, also when started in the background of a script
+    # (which ignores SIGINT)
+    with StopRequests() as stops:
         try:
-            emulator.self_test()
-        except DeviceError as exc:
-            raise DeviceError(f"the emulator's self-test failed: {exc}") from None
-        emulator.arm_faults()
-        out.print(f"usm (coact-usm/1): {emulator.usm_port}", markup=False)
-        out.print(f"force_sensor (sri-m8128): {emulator.force_port}", markup=False)
-        if write_rig is not None:
-            emulator.write_rig(write_rig, baud=baud)
-            out.print(f"rig file: {write_rig}", markup=False)
-        what = f"the hand plays {protocol.name!r} from each EN 1" if protocol is not None else "the hand is off"
-        out.print(f"serving ({what}); Ctrl-C to stop", markup=False)
-        while emulator.alive:
-            time.sleep(0.1)
-        raise DeviceError(f"the emulator stopped: {emulator.error}")
-    except (KeyboardInterrupt, _Stop):
-        pass
-    finally:
-        emulator.stop()
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
-            signal.signal(signal.SIGINT, old_int)
+            emulator.start()
+            try:
+                emulator.self_test()
+            except DeviceError as exc:
+                raise DeviceError(f"the emulator's self-test failed: {exc}") from None
+            emulator.arm_faults()
+            out.print(f"usm (coact-usm/1): {emulator.usm_port}", markup=False)
+            out.print(f"force_sensor (sri-m8128): {emulator.force_port}", markup=False)
+            if write_rig is not None:
+                emulator.write_rig(write_rig, baud=baud)
+                out.print(f"rig file: {write_rig}", markup=False)
+            what = f"the hand plays {protocol.name!r} from each EN 1" if protocol is not None else "the hand is off"
+            out.print(f"serving ({what}); Ctrl-C to stop", markup=False)
+            while emulator.alive and stops.reason is None:
+                time.sleep(0.1)
+            if stops.reason is None:
+                raise DeviceError(f"the emulator stopped: {emulator.error}")
+        except KeyboardInterrupt:
+            pass
+        finally:
+            emulator.stop()
     if not quiet:
         heard = ", ".join(f"{k} x{v}" for k, v in sorted(emulator.received.items())) or "nothing"
         out.print(f"stopped; the board received: {heard}", markup=False)
