@@ -4,7 +4,9 @@ A KeyboardInterrupt raised asynchronously can land inside a weakref callback or 
 where Python prints "Exception ignored" and swallows it: the run then carries on and exits 0.
 So while a run (or the emulator) is going, the first SIGINT or SIGTERM only records why it
 should stop; the loop looks at `reason` once per tick and stops through its normal safe path.
-A second Ctrl-C raises KeyboardInterrupt at once, for a loop that no longer answers.
+A second Ctrl-C raises KeyboardInterrupt at once, for a loop that no longer answers, unless
+the run is already finishing (`finishing()`): the safe stop and the closing of the file are
+never cut short.
 """
 from __future__ import annotations
 
@@ -25,9 +27,14 @@ class StopRequests:
     def __init__(self) -> None:
         self.reason: str | None = None
         self._old: dict[int, object] = {}
+        self._finishing = False
+
+    def finishing(self) -> None:
+        """From now on signals are only recorded: what follows must run to its end."""
+        self._finishing = True
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        if self.reason is not None and signum == signal.SIGINT:
+        if self.reason is not None and signum == signal.SIGINT and not self._finishing:
             raise KeyboardInterrupt
         if self.reason is None:
             self.reason = _REASONS[signum]

@@ -221,6 +221,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             writer.event(t, "error", reason)
             raise
         finally:
+            stops.finishing()
             _safe_stop(devices, last_constraint, writer, t)
             extra = {f"link_{name}_{key}": value for name, stats in devices.link_stats.items()
                      for key, value in stats.as_dict().items()}

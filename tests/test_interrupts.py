@@ -30,3 +30,11 @@ def test_a_second_ctrl_c_raises_for_a_loop_that_no_longer_answers():
         with StopRequests():
             os.kill(os.getpid(), signal.SIGINT)
             os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_once_finishing_a_second_ctrl_c_is_only_recorded():
+    with StopRequests() as stops:
+        os.kill(os.getpid(), signal.SIGINT)
+        stops.finishing()
+        os.kill(os.getpid(), signal.SIGINT)  # must not raise: the file is being closed
+    assert stops.reason == "interrupted by the user (Ctrl-C)"

@@ -157,6 +157,23 @@ def test_sigterm_aborts_like_ctrl_c(tmp_path):
     assert run.attrs["status"] == "aborted" and "SIGTERM" in run.attrs["status_reason"]
 
 
+def test_an_impatient_double_ctrl_c_still_saves_the_run(tmp_path):
+    out = tmp_path / "twice.h5"
+    proc = _start_realtime(out, "step")
+    _wait_for_file(out, proc)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.002)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    run = read_run(out)
+    assert run.attrs["status"] == "aborted" and "Ctrl-C" in run.attrs["status_reason"]
+    assert run.attrs["samples_sha256"] == run.computed_samples_sha256()
+    assert any(e.message.startswith("safe stop: USM held and disabled") for e in run.events)
+
+
 def test_foreign_and_missing_files_are_input_errors(tmp_path):
     from coactbench.errors import InputError
 
