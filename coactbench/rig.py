@@ -162,6 +162,10 @@ class Rig:
     source: str
     text: str
 
+    def line_of(self, path: tuple) -> int:
+        """The line of the file where `path` (a tuple of keys) is, or its deepest present parent."""
+        return parse_yaml_text(self.text, self.source).line_of(path)
+
     def resolved_yaml(self, extra: dict | None = None) -> str:
         """The rig as YAML with every default filled in (and optional device identities)."""
         data = self.config.model_dump(mode="json")

@@ -34,10 +34,10 @@ def check(
     rig = load_rig(rig_file)
     cfg = rig.config
     problems: list[str] = []
-    missing = {line.split(":")[0]: line for line in port_problems(cfg, rig.source)}
+    missing = port_problems(rig)
 
     if "usm" in missing:
-        problems.append(missing["usm"])
+        problems.append(f"usm: {missing['usm']}")
         problems.append("link_encoder: not read (it is read by the USM board)")
     else:
         usm = None
@@ -67,7 +67,7 @@ def check(
                 usm.close()
 
     if "force_sensor" in missing:
-        problems.append(missing["force_sensor"])
+        problems.append(f"force_sensor: {missing['force_sensor']}")
     else:
         force = None
         try:

@@ -81,7 +81,7 @@ def _open_devices(device: str, rig, protocol_model, seed: int, realtime: bool):
         return build_sim_rig(rig.config, protocol_model, seed, realtime=realtime)
     from ..devices.serial import open_serial_rig
 
-    return open_serial_rig(rig.config)
+    return open_serial_rig(rig)
 
 
 def _print_plan(loaded, rig) -> None:

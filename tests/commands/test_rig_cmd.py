@@ -14,9 +14,11 @@ def test_the_built_in_rig_has_no_ports(capsys):
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.splitlines() == [
-        "error: usm: no port configured in <built-in paper-usm.yaml> connection.usm.port",
+        "error: usm: <built-in paper-usm.yaml>:35: connection.usm.port: no port configured; "
+        "give the USM driver board's serial port, e.g. /dev/ttyUSB0",
         "error: link_encoder: not read (it is read by the USM board)",
-        "error: force_sensor: no port configured in <built-in paper-usm.yaml> connection.force_sensor.port",
+        "error: force_sensor: <built-in paper-usm.yaml>:36: connection.force_sensor.port: no port configured; "
+        "give the SRI M8128 box's serial port, e.g. /dev/ttyUSB0",
     ]
 
 
@@ -45,11 +47,16 @@ def test_one_line_per_missing_device(tmp_path, capsys):
         rig_path = emu.write_rig(tmp_path / "rig.yaml")
         data = yaml.safe_load(rig_path.read_text())
         data["connection"]["force_sensor"]["port"] = None
-        rig_path.write_text(yaml.safe_dump(data))
+        text = yaml.safe_dump(data, sort_keys=False)
+        rig_path.write_text(text)
         assert main(["rig", "check", "--rig", str(rig_path)]) == 1
+    lines = text.splitlines()
+    block = lines.index("  force_sensor:", lines.index("connection:"))
+    port_line = next(i for i in range(block, len(lines)) if lines[i].strip().startswith("port:")) + 1
     captured = capsys.readouterr()
     assert captured.out.splitlines()[0].startswith("usm: coact-usm-emu serial EMU-0001")
-    assert captured.err.splitlines() == [f"error: force_sensor: no port configured in {rig_path} connection.force_sensor.port"]
+    assert captured.err.splitlines() == [f"error: force_sensor: {rig_path}:{port_line}: connection.force_sensor.port: "
+                                         "no port configured; give the SRI M8128 box's serial port, e.g. /dev/ttyUSB0"]
 
 
 def test_a_port_with_nothing_behind_it(tmp_path, capsys):

@@ -53,6 +53,18 @@ def test_unknown_device_is_bad_input(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
+def test_a_serial_rig_without_ports_is_a_rig_file_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "--device", "serial"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "error: <built-in paper-usm.yaml>:35: connection.usm.port: no port configured; "
+        "give the USM driver board's serial port, e.g. /dev/ttyUSB0",
+        "error: <built-in paper-usm.yaml>:36: connection.force_sensor.port: no port configured; "
+        "give the SRI M8128 box's serial port, e.g. /dev/ttyUSB0",
+    ]
+    assert not list(tmp_path.iterdir())
+
+
 def test_a_tripped_limit_aborts_safely_keeps_samples_and_exits_1(tmp_path, capsys):
     protocol = tmp_path / "tight.yaml"
     text = (PROTOCOLS / "wall.yaml").read_text() + "safety: {max_force_n: 2.5}\n"

@@ -10,21 +10,18 @@ from __future__ import annotations
 
 import gc
 
-from ...errors import DeviceError
+from ...errors import InputError
 from ...rig import Rig, RigConfig
 
 
-def port_problems(rig: RigConfig, source: str) -> list[str]:
-    """One line per device whose port is not configured."""
-    out = []
-    for device in ("usm", "force_sensor"):
-        if not getattr(rig.connection, device).port:
-            out.append(f"{device}: no port configured in {source} connection.{device}.port")
-    return out
+_PORT_OF = {"usm": "the USM driver board's serial port", "force_sensor": "the SRI M8128 box's serial port"}
 
 
-def rig_source(rig: Rig | RigConfig) -> str:
-    return rig.source if isinstance(rig, Rig) else f"rig {rig.rig_id!r}"
+def port_problems(rig: Rig) -> dict[str, str]:
+    """For each device whose port is not configured: `file:line: field: what` (a rig-file problem)."""
+    return {device: f"{rig.source}:{rig.line_of(('connection', device, 'port'))}: connection.{device}.port: "
+                    f"no port configured; give {_PORT_OF[device]}, e.g. /dev/ttyUSB0"
+            for device in _PORT_OF if not getattr(rig.config.connection, device).port}
 
 
 def open_usm(rig: RigConfig):
@@ -61,16 +58,20 @@ def max_sample_rate(rig: RigConfig, board_res_deg: float, board_max_rate_hz: flo
     return limit, "; ".join(reasons)
 
 
-def open_serial_rig(rig: Rig | RigConfig):
-    """Open the real rig's devices from the rig file's `connection` part (a RigDevices)."""
+def open_serial_rig(rig: Rig):
+    """Open the real rig's devices from the rig file's `connection` part (a RigDevices).
+
+    A port left unset is the rig file's fault (InputError, exit 2); a port that does not
+    answer is a device fault (DeviceError, exit 1).
+    """
     from ..base import RigDevices
     from ..clock import WallClock
     from .usm import CoactLinkEncoder
 
-    config = rig.config if isinstance(rig, Rig) else rig
-    problems = port_problems(config, rig_source(rig))
+    config = rig.config
+    problems = port_problems(rig)
     if problems:
-        raise DeviceError("\n".join(problems))
+        raise InputError("\n".join(problems.values()))
     usm = open_usm(config)
     try:
         force = open_force_sensor(config)
