@@ -84,13 +84,21 @@ def _fmt(value) -> str:
     return "(see the report)"
 
 
+def _fmt_ci(value, ci) -> str:
+    """A 95 % interval as ± half-width when it is centred on the value, else as its two ends."""
+    if not ci or not isinstance(value, (int, float)) or not all(math.isfinite(c) for c in ci):
+        return f"{_fmt(ci[0])} .. {_fmt(ci[1])}" if ci else ""
+    half = (ci[1] - ci[0]) / 2.0
+    if abs((ci[0] + ci[1]) / 2.0 - value) <= 0.05 * abs(half):
+        return f"± {half:.2g}"
+    return f"{_fmt(ci[0])} .. {_fmt(ci[1])}"
+
+
 def _render(run, doc) -> None:
     status = run.status
     title = f"{run.path}  [{doc['kind']}]" + ("" if status == "complete" else f"  status: {status}")
-    table = Table(title=title, title_justify="left")
-    for col in ("result", "value", "unit", "95 % CI", "limit", "verdict"):
-        table.add_column(col, justify="right" if col == "value" else "left",
-                         no_wrap=col in ("result", "value", "verdict"))
+    columns = ("result", "value", "unit", "95 % CI", "limit", "verdict")
+    rows = []
     for name, r in doc["results"].items():
         value = r["value"]
         if isinstance(value, (list, dict)):
@@ -104,7 +112,16 @@ def _render(run, doc) -> None:
             limit = " ".join(f"{k} {lim[k]:g}" for k in ("min", "max") if lim.get(k) is not None)
             style = OUTCOME_STYLE[verdict["outcome"]]
             outcome = f"[{style}]{verdict['outcome'].upper()}[/]"
-        table.add_row(name, _fmt(value), r["unit"], f"{_fmt(ci[0])} .. {_fmt(ci[1])}" if ci else "", limit, outcome)
+        rows.append((name, _fmt(value), r["unit"], _fmt_ci(value, ci), limit, outcome))
+    # a column no result fills (no intervals, no limits) only takes width from the others
+    shown = [i for i, col in enumerate(columns) if i < 3 or any(row[i] for row in rows)]
+    table = Table(title=title, title_justify="left")
+    for i in shown:
+        col = columns[i]
+        table.add_column(col, justify="right" if col == "value" else "left",
+                         no_wrap=True)
+    for row in rows:
+        table.add_row(*(row[i] for i in shown))
     if "model" in doc["results"]:
         m = doc["results"]["model"]["value"]
         table.caption = (f"model: e^(-{m['delay_s']:.5f} s) ({' '.join(f'{c:.5g}' for c in m['num'])}) / "
