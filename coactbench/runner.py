@@ -197,7 +197,8 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                         placement_logged = True
                         met = fb.usm_deg + p.sign * cfg.geometry.max_clearance_deg
                         writer.event(t, "info", f"placement: the wall asked at {p.wall_deg:g} deg stands at "
-                                     f"{met:.3f} deg (error {met - p.wall_deg:+.3f} deg)")
+                                     f"{met:.3f} deg (constraint {fb.usm_deg:.3f} deg + clearance "
+                                     f"{cfg.geometry.max_clearance_deg:g} deg; error {met - p.wall_deg:+.3f} deg)")
                     if isinstance(p, ClearanceSweepProtocol) and p.stop_on_contact:
                         reason = f"stopped on contact at {t:.3f} s (link {link:.2f} deg)"
                         break

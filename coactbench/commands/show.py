@@ -68,13 +68,12 @@ def show(
     console.print(meta)
     channels = Table(title="channels", title_justify="left")
     for col in ("name", "unit", "shape", "dtype", "min", "max"):
-        channels.add_column(col)
+        channels.add_column(col, justify="right" if col in ("min", "max") else "left")
     for name, values in s.items():
-        lo, hi = (f"{values.min():.4g}", f"{values.max():.4g}") if values.size else ("", "")
-        channels.add_row(f"/samples/{name}", run.units[name], str(values.shape), str(values.dtype), lo, hi)
+        channels.add_row(f"/samples/{name}", run.units[name], str(values.shape), str(values.dtype), *_range(values))
     for name, values in run.truth.items():
         channels.add_row(f"/truth/{name}", run.units.get("truth/" + name, ""), str(values.shape), str(values.dtype),
-                         f"{values.min():.4g}" if values.size else "", f"{values.max():.4g}" if values.size else "")
+                         *_range(values))
     console.print(channels)
     events = Table(title=f"events ({len(run.events)})", title_justify="left")
     for col in ("t (s)", "level", "message"):
@@ -83,3 +82,11 @@ def show(
         lvl = {"error": "red", "warning": "yellow"}.get(e.level, "")
         events.add_row(f"{e.t:.3f}", f"[{lvl}]{e.level}[/]" if lvl else e.level, e.message.replace("[", r"\["))
     console.print(events)
+
+
+def _range(values) -> tuple[str, str]:
+    """A channel's min and max to 4 digits ("" for an empty channel; never "-0")."""
+    if not values.size:
+        return "", ""
+    # + 0.0 turns a negative zero (a force that was -0.0 before contact) into 0
+    return f"{values.min() + 0.0:.4g}", f"{values.max() + 0.0:.4g}"
