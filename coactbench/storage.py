@@ -297,14 +297,20 @@ def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
         )
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON beside its final place, then rename: readers never see half a file."""
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write text beside its final place, then rename: readers never see half a file.
+
+    The file gets the permissions of any file the user creates (0666 less the umask), not
+    the private 0600 of a temporary file: analyses and reports are for sharing.
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2, sort_keys=False, allow_nan=False)
-            fh.write("\n")
+            fh.write(text)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -312,6 +318,11 @@ def write_json_atomic(path: Path, data: Any) -> None:
         except OSError:
             pass
         raise
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """`data` as indented JSON, written atomically (NaN is refused: JSON has none)."""
+    write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
 def analysis_path(run_path: Path | str) -> Path:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -13,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
-from coactbench.storage import read_run, samples_sha256
+from coactbench.storage import read_run, samples_sha256, write_json_atomic, write_text_atomic
 
 from tests.conftest import PROTOCOLS
 
@@ -188,3 +190,21 @@ def test_foreign_and_missing_files_are_input_errors(tmp_path):
         read_run(text)
     with pytest.raises(InputError, match="no such file"):
         read_run(tmp_path / "absent.h5")
+
+
+def test_atomic_writes_replace_whole_files_with_ordinary_permissions(tmp_path):
+    old_umask = os.umask(0o022)
+    try:
+        path = tmp_path / "a.analysis.json"
+        write_json_atomic(path, {"x": 1.5})
+        assert json.loads(path.read_text()) == {"x": 1.5}
+        assert path.stat().st_mode & 0o777 == 0o644  # readable by the lab, like any file the user makes
+        write_text_atomic(path, "replaced\n")
+        assert path.read_text() == "replaced\n"
+        # NaN has no JSON: refused before anything is written, the old file intact, no temporary left
+        with pytest.raises(ValueError):
+            write_json_atomic(path, {"x": float("nan")})
+        assert path.read_text() == "replaced\n"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["a.analysis.json"]
+    finally:
+        os.umask(old_umask)

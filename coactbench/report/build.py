@@ -27,7 +27,7 @@ from markupsafe import Markup
 
 from .. import __version__
 from ..errors import InputError
-from ..storage import RunData, analysis_path, read_run
+from ..storage import RunData, analysis_path, read_run, write_text_atomic
 from .figures import FigureContext, FigureSvg, figures_for
 from .paper import PAPER_TF, paper_value
 
@@ -419,8 +419,6 @@ def write_report(run_paths: list[Path], out_path: Path, *, created_utc: str | No
     out_path = Path(out_path)
     if out_path.parent and not out_path.parent.exists():
         raise InputError(f"{out_path}: the folder {out_path.parent} does not exist")
-    tmp = out_path.with_name(f".{out_path.name}.tmp")
-    tmp.write_text(html, encoding="utf-8")
-    tmp.replace(out_path)
+    write_text_atomic(out_path, html)
     return ReportWritten(out_path, out_path.stat().st_size, time.perf_counter() - start, len(runs),
                          tuple(r.path for r in runs if r.failed))
