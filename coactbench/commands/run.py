@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ..errors import InputError
+from ..errors import InputError, Interrupted
 from ..protocol import load_protocol
 from ..rig import load_rig
 from ..runner import run_protocol
@@ -32,7 +33,8 @@ def run(
     realtime: bool = typer.Option(False, "--realtime", help="Pace the simulation at wall-clock speed."),
     operator: str = typer.Option("", "--operator", metavar="NAME", help="Who runs it (recorded)."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Validate and print the plan; touch no device."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    quiet: bool = typer.Option(False, "--quiet", "-q",
+                               help="No progress bar; on the real rig, no operator instructions and no Enter to start."),
 ) -> None:
     """Run PROTOCOL.yaml and write runs/<UTC>_<name>.h5 (its path is printed)."""
     if device not in ("sim", "serial"):
@@ -51,6 +53,8 @@ def run(
     if path.exists():
         raise InputError(f"{path}: the run file already exists; run files are never overwritten")
     devices = _open_devices(device, rig, p, seed, realtime)
+    if device == "serial" and not quiet:
+        _brief_operator(p, devices, err)
     show_progress = not quiet and console.is_terminal
     if show_progress:
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[sim]}"),
@@ -82,6 +86,24 @@ def _open_devices(device: str, rig, protocol_model, seed: int, realtime: bool):
     from ..devices.serial import open_serial_rig
 
     return open_serial_rig(rig)
+
+
+def _brief_operator(p, devices, err: Console) -> None:
+    """On the real rig a person is the hand: tell them what to do, and at a terminal wait for them.
+
+    The devices are open (so a missing one fails before anyone gets ready) but the USM is
+    not enabled yet; cancelling here writes nothing.
+    """
+    if p.operator.instructions:
+        err.print(f"operator: {p.operator.instructions}", markup=False)
+    if not sys.stdin.isatty():
+        return  # a script drives this run: start at once
+    try:
+        err.input(f"{p.name}: {p.duration_s:.1f} s. Press Enter to start (Ctrl-C cancels) ")
+    except (KeyboardInterrupt, EOFError):
+        devices.close()
+        err.print("", markup=False)
+        raise Interrupted("cancelled before the start; no run file was written") from None
 
 
 def _print_plan(loaded, rig) -> None:

@@ -273,3 +273,78 @@ def test_a_sample_rate_the_baud_rate_cannot_carry_is_refused(make_emulator, tmp_
         "the SRI M8128 at 115200 baud carries 372 frames/s (31-byte frames)")
     assert not out.exists()
     assert emu.received["EN 1"] == 0
+
+
+STEP_WITH_INSTRUCTIONS = STEP_SHORT.format(hold_s=0.3).replace(
+    "settle_s: 0.1\n", "settle_s: 0.1\noperator:\n  instructions: Take the link off; the constraint moves on its own.\n")
+
+
+def test_the_operator_is_told_what_to_do(make_emulator, tmp_path):
+    protocol_path = tmp_path / "step.yaml"
+    protocol_path.write_text(STEP_WITH_INSTRUCTIONS)
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    out = tmp_path / "briefed.h5"
+    # stdin is not a terminal (a script runs this): the instructions are shown and it starts at once
+    proc = subprocess.run([sys.executable, "-m", "coactbench.cli", "run", str(protocol_path), "--rig", str(rig_path),
+                           "--device", "serial", "-o", str(out)], cwd=tmp_path, stdin=subprocess.DEVNULL,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.splitlines() == ["operator: Take the link off; the constraint moves on its own."]
+    assert read_run(out).status == "complete"
+
+
+def _start_at_a_terminal(protocol_path: Path, rig_path: Path, out: Path):
+    """The run with a pseudo-terminal as stdin, as a technician starts it; returns (proc, master fd, prompt)."""
+    import pty
+    import select
+    import time
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "coactbench.cli", "run", str(protocol_path), "--rig", str(rig_path),
+                             "--device", "serial", "-o", str(out)], cwd=out.parent, stdin=slave,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    os.close(slave)
+    seen = b""
+    deadline = time.monotonic() + 30
+    while b"Press Enter" not in seen and time.monotonic() < deadline and proc.poll() is None:
+        if select.select([proc.stderr], [], [], 0.2)[0]:
+            seen += os.read(proc.stderr.fileno(), 4096)
+    return proc, master, seen.decode()
+
+
+def test_at_a_terminal_the_run_waits_for_enter(make_emulator, tmp_path):
+    protocol_path = tmp_path / "step.yaml"
+    protocol_path.write_text(STEP_WITH_INSTRUCTIONS)
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    out = tmp_path / "at-terminal.h5"
+    proc, master, prompt = _start_at_a_terminal(protocol_path, rig_path, out)
+    try:
+        assert "operator: Take the link off" in prompt and "step-short: 1.3 s. Press Enter to start" in prompt, prompt
+        assert emu.received["EN 1"] == 0 and not out.exists()  # nothing moves, nothing written, until Enter
+        os.write(master, b"\n")
+        proc.communicate(timeout=60)
+    finally:
+        os.close(master)
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    assert read_run(out).status == "complete" and emu.received["EN 1"] == 1
+
+
+def test_ctrl_c_at_the_prompt_cancels_and_writes_nothing(make_emulator, tmp_path):
+    protocol_path = tmp_path / "step.yaml"
+    protocol_path.write_text(STEP_WITH_INSTRUCTIONS)
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
+    out = tmp_path / "cancelled.h5"
+    proc, master, prompt = _start_at_a_terminal(protocol_path, rig_path, out)
+    try:
+        assert "Press Enter" in prompt, prompt
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=20)
+    finally:
+        os.close(master)
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert stderr.decode().strip().splitlines()[-1] == "error: cancelled before the start; no run file was written"
+    assert not out.exists() and emu.received["EN 1"] == 0
