@@ -6,10 +6,12 @@ command_hz: 100
 sample_hz: 1000
 duration_s: 30
 target_clearance_deg: 0.0    # keep the constraint centred on the link
+controller:
+  compensation: integral     # the paper's law lags 4 % (1 - DC gain) and would touch past ~36 deg
 operator:
-  instructions: Move the link back and forth slowly and randomly, within about 30 deg of home.
+  instructions: Move the link back and forth slowly and randomly, up to about 50 deg either side of home.
   max_freq_hz: 0.2           # Eq. 8: omega <= 2 pi / 5 rad/s
-  amplitude_deg: 30          # the constraint's 4 % lag (0.0452 A) stays inside the 1.62 deg clearance
+  amplitude_deg: 52          # the link's whole range (Eq. 8: +/-52 deg)
   max_speed_rpm: 60
 limits:
   back_driving_force_max_n: {max: 0.5, marginal: 0.05}

@@ -55,7 +55,8 @@ operator: {amplitude_deg: 50, max_freq_hz: 0.2}
     assert [e for e in plain.events if e.message.startswith("contact")]  # 0.045 * 50 deg > 1.62 deg
     assert not [e for e in compensated.events if e.message.startswith("contact")]
     gap = np.abs(compensated.samples["link"] - compensated.samples["constraint"])
-    assert gap.max() < 0.5 * paper_rig.config.geometry.max_clearance_deg
+    # it stays two counts clear of the constraint (the lag left is dynamic: about 20 ms of motion)
+    assert gap.max() < paper_rig.config.geometry.max_clearance_deg - 2 * 0.022
 
 
 def test_rigid_wall_setpoint_and_admittance(paper_rig):

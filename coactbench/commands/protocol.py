@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import typer
+import yaml
 from rich.console import Console
 from rich.table import Table
 
@@ -84,28 +85,30 @@ def template_text(kind: str) -> str:
     if kind not in TEMPLATES:
         raise InputError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
     text = resources.files("coactbench.protocols").joinpath(TEMPLATES[kind]).read_text(encoding="utf-8")
-    return text.rstrip("\n") + "\n" + _optional_keys_block(load_rig().config)
+    present = set(yaml.safe_load(text))
+    return text.rstrip("\n") + "\n" + _optional_keys_block(load_rig().config, present)
 
 
-def _optional_keys_block(rig: RigConfig) -> str:
+def _optional_keys_block(rig: RigConfig, present: set[str]) -> str:
+    """The optional keys the example does not set, commented, with their defaults."""
     from ..protocol import ControllerConfig, StepProtocol
 
     settle = StepProtocol.model_fields["settle_s"].default
     ctrl = ControllerConfig()
     s = rig.safety
-    return (
-        "\n"
-        "# Optional keys of every kind, with their defaults; uncomment to change.\n"
-        f"# settle_s: {settle:g}                 # s at rest before the first motion\n"
-        "# controller:\n"
-        f"#   compensation: {ctrl.compensation}           # none | integral\n"
-        f"#   integral_gain_per_s: {ctrl.integral_gain_per_s:g}\n"
-        f"# safety:                       # may only tighten the rig's limits ({rig.rig_id}'s shown)\n"
-        f"#   max_force_n: {s.max_force_n:g}\n"
-        f"#   max_speed_deg_s: {s.max_speed_deg_s:g}\n"
-        f"#   angle_range_deg: {s.angle_range_deg:g}\n"
-        f"#   max_following_error_deg: {s.max_following_error_deg:g}\n"
-    )
+    blocks = {
+        "settle_s": [f"# settle_s: {settle:g}                 # s at rest before the first motion"],
+        "controller": ["# controller:",
+                       f"#   compensation: {ctrl.compensation}           # none | integral",
+                       f"#   integral_gain_per_s: {ctrl.integral_gain_per_s:g}"],
+        "safety": [f"# safety:                       # may only tighten the rig's limits ({rig.rig_id}'s shown)",
+                   f"#   max_force_n: {s.max_force_n:g}",
+                   f"#   max_speed_deg_s: {s.max_speed_deg_s:g}",
+                   f"#   angle_range_deg: {s.angle_range_deg:g}",
+                   f"#   max_following_error_deg: {s.max_following_error_deg:g}"],
+    }
+    lines = [line for key, block in blocks.items() if key not in present for line in block]
+    return "\n# Optional keys of every kind, with their defaults; uncomment to change.\n" + "\n".join(lines) + "\n"
 
 
 @protocol_app.command("new")

@@ -60,8 +60,9 @@ class RandomMotionHand(Hand):
         tau = np.arange(0.0, protocol.duration_s + 2 * self.step_s, self.step_s)
         w = 2 * math.pi * freqs_hz
         arg = np.multiply.outer(tau, w) + phases
-        # subtract the value at t = 0 so the motion starts from home; fade in with a raised cosine
-        pos = (np.sin(arg) - np.sin(phases)) @ weights
+        # zero-mean, so the link wanders to both sides of home; the raised-cosine fade-in
+        # starts it from home at rest
+        pos = np.sin(arg) @ weights
         vel = (np.cos(arg) * w) @ weights
         fade_s = min(2.0, protocol.duration_s / 4)
         x = np.clip(tau / fade_s, 0, 1)

@@ -83,7 +83,9 @@ def test_free_space_back_driving_force_and_no_contact(example_run):
     assert 0.2 <= np.abs(fz).max() <= 0.5
     assert not [e for e in run.events if e.message.startswith("contact")]
     link = run.samples["link"]
-    assert 20 <= np.abs(link).max() <= 31  # the operator script's amplitude
+    # the operator script's amplitude, reached on one side, and the motion goes both ways
+    assert np.abs(link).max() == pytest.approx(52.0, abs=0.1)
+    assert link.min() < -30 and link.max() > 30
     speed_rpm = np.abs(run.truth["link_velocity"]).max() / 6.0
     assert speed_rpm <= 60
 
