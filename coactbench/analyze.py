@@ -252,7 +252,10 @@ def _analyse_free_space(run: RunData, protocol, rig: RigConfig):
 
     notes = [f"the link's own inertia ({rig.inertia.link_kg_mm2:g} kg*mm^2) is "
              f"{apparent_mass_kg(rig.inertia.link_kg_mm2, rig.geometry.link_radius_m):.4f} kg at the tip; "
-             f"the regression separates it from friction"]
+             f"the regression separates it from friction",
+             f"back-driving force statistics on the force smoothed over {a.smoothing_window_s * 1e3:.0f} ms; the friction "
+             f"regression on kinematics smoothed over {a.regression_window_s * 1e3:.0f} ms, where the acceleration's "
+             f"quantisation noise is small enough not to bias the mass"]
     warnings = list(a.warnings)
     if contacts:
         warnings.append(f"the link touched the constraint {contacts} time(s): those forces are not back-driving force")

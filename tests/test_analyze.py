@@ -171,6 +171,12 @@ def test_back_driving_force_against_the_truth(example_run, capsys):
     assert r["back_driving_force_max_n"]["value"] == pytest.approx(truth_max, rel=0.05)
     assert r["back_driving_force_max_n"]["value"] < 0.4  # the paper's "less than 0.4 N"
     assert r["coulomb_friction_n"]["value"] == pytest.approx(0.28, rel=0.05)  # the rig's sim.coulomb_friction_n
+    assert r["viscous_damping_n_s_per_m"]["value"] == pytest.approx(0.6, rel=0.10)  # sim.viscous_damping_n_s_per_m
+    # the link's inertia at the tip, J/r² = 1693.63 kg·mm² / (160 mm)² = 0.0662 kg: the slow hand accelerates
+    # little, so a noisy acceleration would bias this low; the regression's longer window keeps it honest
+    mass = r["apparent_mass_kg"]
+    assert mass["value"] == pytest.approx(0.0662, rel=0.10)
+    assert mass["ci95"][0] <= 0.0662 <= mass["ci95"][1]
     assert r["contacts"]["value"] == 0
 
 

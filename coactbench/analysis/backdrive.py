@@ -10,6 +10,13 @@ and the apparent mass at the tip (the link inertia J/r² if nothing else is move
 v and a come from the link angle, which is quantised to encoder counts: differentiating it
 directly would give mostly noise, so v and a are Savitzky-Golay derivatives, and the force
 is smoothed by the same filter so that both sides of the regression see the same kernel.
+The acceleration is the weak regressor: slow hand motion accelerates little, and noise in a
+regressor biases its coefficient toward zero (errors in variables: the mass comes out low
+by the fraction of var(a) that is noise). So the regression's window is chosen on its own:
+the shortest of 1, 2, 4 or 8 times the statistics' window in which the quantisation noise
+of a (taken at twice its white-noise value, since at low speed the count error is a slow
+sawtooth rather than white) is under 15 % of the std of a, which keeps the bias under 2.5 %.
+
 Near a velocity reversal the friction is in stick (anywhere in [-f_c, f_c]) and the smoothed
 signals mix both sides of the reversal, so those samples are left out of the regression:
 samples slower than a noise floor and samples within half a smoothing window of a reversal.
@@ -45,6 +52,7 @@ class BackdriveAnalysis:
     n_regression_samples: int
     min_speed_m_per_s: float
     smoothing_window_s: float
+    regression_window_s: float
     speed_max_m_per_s: float
     warnings: tuple[str, ...]
 
@@ -79,12 +87,15 @@ def backdrive_analysis(
     smoothing_window_s: float = 0.05,
     polyorder: int = 3,
     min_speed_m_per_s: float | None = None,
+    regression_window_s: float | None = None,
 ) -> BackdriveAnalysis:
     """Back-driving force statistics and the friction/inertia regression.
 
     free_space is a boolean mask of the samples to use (all if None). min_speed_m_per_s
     defaults to 5 mm/s, or five times the velocity noise that one encoder count
-    (resolution_deg) leaves after the smoothing, whichever is larger.
+    (resolution_deg) leaves after the regression's smoothing, whichever is larger.
+    regression_window_s defaults to the choice described in the module docstring (the
+    statistics' window when resolution_deg is not given).
     """
     t = np.asarray(t_s, dtype=float)
     link = np.asarray(link_deg, dtype=float)
@@ -106,21 +117,29 @@ def backdrive_analysis(
 
     warnings: list[str] = []
     v, a, window = tip_kinematics(t, link, link_radius_m, smoothing_window_s=smoothing_window_s, polyorder=polyorder)
+    stats_window, speed_max = window, float(np.max(np.abs(v[mask])))
     force_smooth = signal.savgol_filter(force, window, polyorder, mode="interp")
-    # the smoothing reaches half a window across the mask's edges (into a contact): keep clear of them
-    half = window // 2
-    outside = np.convolve((~mask).astype(float), np.ones(2 * half + 1), mode="same") > 0
-    clear = mask & ~outside
+    clear = _clear_of_edges(mask, window)
     if np.count_nonzero(clear) >= window:
         magnitude = np.abs(force_smooth[clear])
     else:
         clear = mask
         magnitude = np.abs(force[mask])
         warnings.append("the free-space segments are shorter than the smoothing window: statistics of the raw force")
+    count_m = math.radians(resolution_deg) * link_radius_m if resolution_deg is not None else None
+    if regression_window_s is None:
+        regression_window_s = _regression_window_s(t, link, link_radius_m, clear, count_m, smoothing_window_s, polyorder)
+    if _window_samples(regression_window_s, dt, polyorder) != window:
+        v, a, window = tip_kinematics(t, link, link_radius_m, smoothing_window_s=regression_window_s, polyorder=polyorder)
+        force_fit = signal.savgol_filter(force, window, polyorder, mode="interp")
+        regression_clear = _clear_of_edges(mask, window)
+        clear = regression_clear if np.count_nonzero(regression_clear) >= window else mask
+    else:
+        force_fit = force_smooth
+    half = window // 2
     if min_speed_m_per_s is None:
         floor = 0.005
-        if resolution_deg is not None:
-            count_m = math.radians(resolution_deg) * link_radius_m
+        if count_m is not None:
             kernel = signal.savgol_coeffs(window, polyorder, deriv=1, delta=dt)
             # quantisation noise: uniform over one count, std count/√12, through the derivative kernel
             floor = max(floor, 5.0 * count_m / math.sqrt(12.0) * float(np.linalg.norm(kernel)))
@@ -142,7 +161,7 @@ def backdrive_analysis(
     n_coefficients = 3
     if n_use >= 10 * window and n_use > n_coefficients:
         regressors = np.column_stack((np.sign(v[use]), v[use], a[use]))
-        target = force_smooth[use]
+        target = force_fit[use]
         theta, *_ = np.linalg.lstsq(regressors, target, rcond=None)
         residual = target - regressors @ theta
         spread = float(np.sum((target - target.mean()) ** 2))
@@ -181,7 +200,34 @@ def backdrive_analysis(
         n_samples=int(np.count_nonzero(mask)),
         n_regression_samples=n_use,
         min_speed_m_per_s=float(min_speed_m_per_s),
-        smoothing_window_s=window * dt,
-        speed_max_m_per_s=float(np.max(np.abs(v[mask]))),
+        smoothing_window_s=stats_window * dt,
+        regression_window_s=window * dt,
+        speed_max_m_per_s=speed_max,
         warnings=tuple(warnings),
     )
+
+
+def _clear_of_edges(mask: np.ndarray, window: int) -> np.ndarray:
+    """The mask less half a window at its edges: the smoothing reaches that far (into a contact)."""
+    half = window // 2
+    outside = np.convolve((~mask).astype(float), np.ones(2 * half + 1), mode="same") > 0
+    return mask & ~outside
+
+
+def _regression_window_s(t: np.ndarray, link_deg: np.ndarray, link_radius_m: float, use: np.ndarray,
+                         count_m: float | None, base_s: float, polyorder: int) -> float:
+    """The shortest window (1, 2, 4, 8 × base_s) in which a's quantisation noise is < 15 % of its std."""
+    if count_m is None or not np.any(use):
+        return base_s
+    dt = float(np.median(np.diff(t)))
+    for factor in (1, 2, 4, 8):
+        window_s = base_s * factor
+        window = _window_samples(window_s, dt, polyorder)
+        if window >= t.size:
+            break
+        _, a, _ = tip_kinematics(t, link_deg, link_radius_m, smoothing_window_s=window_s, polyorder=polyorder)
+        kernel = signal.savgol_coeffs(window, polyorder, deriv=2, delta=dt)
+        noise = 2.0 * count_m / math.sqrt(12.0) * float(np.linalg.norm(kernel))
+        if noise <= 0.15 * float(np.std(a[use])):
+            return window * dt
+    return base_s * factor
