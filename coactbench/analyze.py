@@ -245,6 +245,7 @@ def _analyse_free_space(run: RunData, protocol, rig: RigConfig):
         "viscous_damping_n_s_per_m": Result(a.viscous_damping_n_s_per_m, "N*s/m", ci.get("viscous_damping_n_s_per_m")),
         "apparent_mass_kg": Result(a.apparent_mass_kg, "kg", ci.get("apparent_mass_kg")),
         "friction_fit_r_squared": Result(a.r_squared, ""),
+        "friction_fit_window_s": Result(a.regression_window_s, "s"),
         "peak_tip_speed_m_per_s": Result(a.speed_max_m_per_s, "m/s"),
         "contacts": Result(contacts, "count"),
     }
@@ -254,8 +255,8 @@ def _analyse_free_space(run: RunData, protocol, rig: RigConfig):
              f"{apparent_mass_kg(rig.inertia.link_kg_mm2, rig.geometry.link_radius_m):.4f} kg at the tip; "
              f"the regression separates it from friction",
              f"back-driving force statistics on the force smoothed over {a.smoothing_window_s * 1e3:.0f} ms; the friction "
-             f"regression on kinematics smoothed over {a.regression_window_s * 1e3:.0f} ms, where the acceleration's "
-             f"quantisation noise is small enough not to bias the mass"]
+             f"regression on kinematics smoothed over {a.regression_window_s * 1e3:.0f} ms (friction_fit_window_s), "
+             f"where the acceleration's quantisation noise is small enough not to bias the mass"]
     warnings = list(a.warnings)
     if contacts:
         warnings.append(f"the link touched the constraint {contacts} time(s): those forces are not back-driving force")

@@ -491,7 +491,8 @@ def free_space_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
         from ..analysis.backdrive import tip_kinematics
 
         # the regression's own view: Savitzky-Golay velocity, acceleration and force on one kernel
-        v, acc, window = tip_kinematics(t, s["link"], ctx.link_radius_m)
+        window_s = ctx.number("friction_fit_window_s") or 0.05
+        v, acc, window = tip_kinematics(t, s["link"], ctx.link_radius_m, smoothing_window_s=window_s)
         smooth = savgol_filter(force, window, 3, mode="interp") if force.size > window else force
         mass = ctx.number("apparent_mass_kg")
         friction = smooth - (mass or 0.0) * acc
@@ -500,7 +501,7 @@ def free_space_figures(ctx: FigureContext, prefix: str) -> list[FigureSvg]:
         fig = _new_figure(3.4)
         ax = fig.add_subplot()
         ax.plot(v[idx], friction[idx], ls="none", marker=".", ms=2.0, alpha=0.45, color=C_FORCE,
-                label="samples (smoothed over the regression's window)")
+                label=f"samples (smoothed over the regression's {window_s * 1e3:.0f} ms)")
         fc = ctx.number("coulomb_friction_n")
         b = ctx.number("viscous_damping_n_s_per_m")
         if fc is not None or b is not None:
