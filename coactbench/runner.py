@@ -10,6 +10,7 @@ hold the constraint where it is, disable the USM, then close the file with its s
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -129,15 +130,20 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                          f"{devices.max_sample_hz_reason}")
     cfg = rig.config
     identities = [vars(i) for i in devices.identities]
-    writer = RunWriter(
-        path,
-        attrs={"kind": p.kind, "name": p.name, "device": devices.device, "operator": operator,
-               "rig_id": cfg.rig_id, "seed": int(seed), "protocol_sha256": loaded.sha256,
-               "sample_hz": p.sample_hz, "command_hz": p.command_hz},
-        protocol_yaml=loaded.text,
-        rig_yaml=rig.resolved_yaml({"devices": identities} if identities else None),
-        truth_names=devices.truth.truth_names() if devices.truth is not None else None,
-    )
+    try:
+        writer = RunWriter(
+            path,
+            attrs={"kind": p.kind, "name": p.name, "device": devices.device, "operator": operator,
+                   "rig_id": cfg.rig_id, "seed": int(seed), "protocol_sha256": loaded.sha256,
+                   "sample_hz": p.sample_hz, "command_hz": p.command_hz},
+            protocol_yaml=loaded.text,
+            rig_yaml=rig.resolved_yaml({"devices": identities} if identities else None),
+            truth_names=devices.truth.truth_names() if devices.truth is not None else None,
+        )
+    except OSError as exc:
+        devices.close()  # nothing has moved yet
+        why = os.strerror(exc.errno) if exc.errno else str(exc)
+        raise InputError(f"{path}: cannot create the run file ({why}); nothing was run") from None
     controller = Controller(p, cfg)
     supervisor = Supervisor(EffectiveSafety.of(rig, p), p.command_hz, devices.max_tick_late_s)
     contact = _ContactWatch(cfg.geometry.max_clearance_deg, cfg.link_encoder.resolution_deg)

@@ -47,6 +47,15 @@ def test_existing_output_file_is_never_overwritten(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+def test_a_run_file_that_cannot_be_created_is_bad_input(tmp_path, capsys):
+    (tmp_path / "plain-file").write_text("not a folder")
+    out = tmp_path / "plain-file" / "x.h5"
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {out}: cannot create the run file (") and err.rstrip().endswith("nothing was run")
+    assert len(err.strip().splitlines()) == 1
+
+
 def test_unknown_device_is_bad_input(tmp_path, capsys):
     assert main(["run", str(PROTOCOLS / "step.yaml"), "--device", "usb", "--out", str(tmp_path)]) == 2
     assert "--device" in capsys.readouterr().err
