@@ -6,12 +6,13 @@ they become one line on stderr and the exit code of DESIGN 2 (no traceback unles
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
 from rich.console import Console
 
-from .errors import CoactError
+from .errors import CoactError, RecorderFault
 
 app = typer.Typer(
     name="coactbench",
@@ -62,6 +63,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         for line in str(exc).splitlines() or [exc.__class__.__name__]:
             err_console.print(f"error: {line}", markup=False)
+        if isinstance(exc, RecorderFault) and argv is None:
+            # the program itself, not a caller: skip the teardown that would free the broken HDF5 handles
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(exc.exit_code)
         return exc.exit_code
     except KeyboardInterrupt:
         err_console.print("interrupted", markup=False)

@@ -39,3 +39,11 @@ class Interrupted(CoactError):
     """The user interrupted (Ctrl-C) after the run was closed safely (exit 130)."""
 
     exit_code = 130
+
+
+class RecorderFault(DeviceError):
+    """The run file could not be written mid-run; the motor was stopped (exit 1).
+
+    HDF5 cannot release a file whose writes failed, so the console command exits without
+    the interpreter's teardown after reporting it.
+    """

@@ -17,11 +17,11 @@ from typing import Callable
 
 from .controller import Controller
 from .devices.base import RigDevices, UsmFeedback
-from .errors import DeviceError, InputError, Interrupted
+from .errors import DeviceError, InputError, Interrupted, RecorderFault
 from .interrupts import StopRequests
 from .protocol import ClearanceSweepProtocol, LoadedProtocol, MlsProtocol, StepProtocol, VirtualWallProtocol
 from .rig import Rig
-from .storage import RunWriter
+from .storage import RunWriter, check_room_for, estimated_run_bytes
 
 
 class SafetyTrip(Exception):
@@ -130,6 +130,12 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                          f"{devices.max_sample_hz_reason}")
     cfg = rig.config
     identities = [vars(i) for i in devices.identities]
+    n_ticks = int(math.ceil(p.duration_s * p.sample_hz))
+    try:
+        check_room_for(path, estimated_run_bytes(n_ticks, len(devices.truth.truth_names()) if devices.truth else 0))
+    except InputError:
+        devices.close()
+        raise
     try:
         writer = RunWriter(
             path,
@@ -142,14 +148,12 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
         )
     except OSError as exc:
         devices.close()  # nothing has moved yet
-        why = os.strerror(exc.errno) if exc.errno else str(exc)
-        raise InputError(f"{path}: cannot create the run file ({why}); nothing was run") from None
+        raise InputError(f"{path}: cannot create the run file ({_os_reason(exc)}); nothing was run") from None
     controller = Controller(p, cfg)
     supervisor = Supervisor(EffectiveSafety.of(rig, p), p.command_hz, devices.max_tick_late_s)
     contact = _ContactWatch(cfg.geometry.max_clearance_deg, cfg.link_encoder.resolution_deg)
     watch_contact = not isinstance(p, (StepProtocol, MlsProtocol))
     axis = cfg.force_sensor.axis_index
-    n_ticks = int(math.ceil(p.duration_s * p.sample_hz))
     spc = p.samples_per_command
     usm, link_enc, force_sensor, clock, truth = (devices.usm, devices.link_encoder, devices.force_sensor,
                                                   devices.clock, devices.truth)
@@ -159,6 +163,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
     setpoint = 0.0
     placement_logged = False
     slipping = False
+    recorder_fault = False
     with StopRequests() as stops:
         try:
             for identity in devices.identities:
@@ -223,6 +228,9 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
         except DeviceError as exc:
             status, reason = "failed", f"device fault: {exc}"
             writer.event(t, "error", reason)
+        except OSError as exc:  # the recorder: the disk filled, or the file's medium went away
+            status, reason = "failed", f"recorder fault: cannot write the run file ({_os_reason(exc)})"
+            recorder_fault = True
         except Exception as exc:
             status, reason = "failed", f"internal error: {exc.__class__.__name__}: {exc}"
             writer.event(t, "error", reason)
@@ -234,12 +242,24 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                      for key, value in stats.as_dict().items()}
             for name, stats in devices.link_stats.items():
                 writer.event(t, "info", f"link {name}: " + ", ".join(f"{k} {v}" for k, v in stats.as_dict().items()))
-            writer.close(status, reason, extra)
+            try:
+                writer.close(status, reason, extra)
+            except OSError as exc:
+                if not recorder_fault:
+                    status, reason = "failed", f"recorder fault: cannot close the run file ({_os_reason(exc)})"
+                recorder_fault = True
             devices.close()
+    if recorder_fault:
+        raise RecorderFault(f"run {status}: {reason}; the motor was stopped, and {path} may be incomplete")
     result = RunResult(path, status, reason, writer.n_rows, writer.n_rows / p.sample_hz)
     if status == "aborted" and reason.startswith(("interrupted", "terminated")):
         raise Interrupted(f"{reason}; run saved to {path} (status aborted)")
     return result
+
+
+def _os_reason(exc: OSError) -> str:
+    """'No space left on device', not h5py's paragraph around it."""
+    return os.strerror(exc.errno) if exc.errno else str(exc)
 
 
 def _safe_stop(devices: RigDevices, hold_deg: float, writer: RunWriter, t: float) -> None:

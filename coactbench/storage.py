@@ -62,6 +62,54 @@ def run_file_name(protocol_name: str, when: datetime | None = None) -> str:
     return f"{when.strftime('%Y%m%dT%H%M%SZ')}_{protocol_name}.h5"
 
 
+_ABANDONED: list = []  # HDF5 handles of files whose writes failed (see RunWriter._abandon)
+
+
+class RecorderError(OSError):
+    """The run file could not be written (a full disk, a file-size limit, a vanished medium)."""
+
+
+def _h5_reason(exc: BaseException) -> str:
+    """The operating system's reason inside an HDF5 error, e.g. 'No space left on device'."""
+    import re
+
+    found = re.search(r"error message = '([^']+)'", str(exc))
+    if found:
+        return found.group(1)
+    errno = getattr(exc, "errno", None)
+    return os.strerror(errno) if errno else str(exc).splitlines()[0]
+
+
+def estimated_run_bytes(n_rows: int, n_truth: int, chunk_rows: int = 4096) -> int:
+    """An upper bound of a run file's size: every channel's chunks filled, plus 1 MB for the rest."""
+    chunks = -(-max(n_rows, 1) // chunk_rows) * chunk_rows
+    row = sum(np.dtype(dtype).itemsize * int(np.prod(shape)) for _, dtype, shape, _ in CHANNELS) + 8 * n_truth
+    return chunks * row + 1_000_000
+
+
+def check_room_for(path: Path, n_bytes: int) -> None:
+    """Refuse (InputError) a run whose file would not fit: the disk's free space, or the process's file-size limit.
+
+    Checked before anything moves: a disk that fills mid-run takes the HDF5 file's metadata
+    with it, and the run is lost.
+    """
+    import resource
+    import shutil
+
+    folder = Path(path).absolute().parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    need = f"the run file needs up to {n_bytes / 1e6:.1f} MB"
+    free = shutil.disk_usage(folder).free
+    if free < n_bytes:
+        raise InputError(f"{path}: {need} and only {free / 1e6:.1f} MB are free on that disk; "
+                         f"free some space or write elsewhere (--out)")
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    if soft != resource.RLIM_INFINITY and soft < n_bytes:
+        raise InputError(f"{path}: {need} and this process may write files of at most {soft / 1e6:.1f} MB "
+                         f"(ulimit -f)")
+
+
 @dataclass
 class Event:
     t: float
@@ -136,8 +184,27 @@ class RunWriter:
         self.events.append(Event(float(t), level, message))
         self._pending_events += 1
 
+    def _abandon(self) -> None:
+        """After a failed write, keep the HDF5 handles alive rather than close them.
+
+        The library cannot write the file's metadata any more: closing or freeing a handle
+        retries the write, prints errors and can crash the process. The handles are parked
+        where nothing frees them; the command exits without tearing them down.
+        """
+        _ABANDONED.append((self.f, self.datasets, self.events_ds))
+
     def flush(self) -> None:
-        """Write buffered rows and events to the file and make them durable for readers."""
+        """Write buffered rows and events to the file and make them durable for readers.
+
+        A failed write raises RecorderError with the operating system's reason; the rows stay
+        buffered.
+        """
+        try:
+            self._write_buffered()
+        except (OSError, RuntimeError) as exc:  # h5py raises either for a failed write
+            raise RecorderError(_h5_reason(exc)) from None
+
+    def _write_buffered(self) -> None:
         n = len(self.rows)
         if n:
             start, stop = self.n_rows, self.n_rows + n
@@ -182,7 +249,12 @@ class RunWriter:
             return
         if status not in STATUSES:
             raise ValueError(f"bad status {status!r}")
-        self.flush()
+        try:
+            self.flush()
+        except RecorderError:
+            self.closed = True
+            self._abandon()
+            raise
         self.f.close()
         self.closed = True
         with h5py.File(self.path, "r+") as f:

@@ -208,3 +208,23 @@ def test_atomic_writes_replace_whole_files_with_ordinary_permissions(tmp_path):
         assert sorted(p.name for p in tmp_path.iterdir()) == ["a.analysis.json"]
     finally:
         os.umask(old_umask)
+
+
+def test_a_file_that_stops_growing_mid_run_is_a_clean_recorder_fault(tmp_path):
+    """The disk fills during a run (here: a file-size limit the pre-flight check is told to ignore)."""
+    import resource
+
+    def small_files_only():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG) instead of killing
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
+
+    out = tmp_path / "full.h5"
+    code = ("import sys; import coactbench.runner as runner; runner.check_room_for = lambda *a: None; "
+            "from coactbench.cli import main; "
+            f"sys.argv = ['coactbench', 'run', {str(PROTOCOLS / 'sweep.yaml')!r}, '-o', {str(out)!r}, '-q']; "
+            "raise SystemExit(main())")
+    proc = subprocess.run([sys.executable, "-c", code], preexec_fn=small_files_only, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 1  # not a crash of HDF5's teardown (-11)
+    assert proc.stderr.splitlines() == [f"error: run failed: recorder fault: cannot write the run file (File too large); "
+                                        f"the motor was stopped, and {out} may be incomplete"]

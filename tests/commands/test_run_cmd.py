@@ -56,6 +56,32 @@ def test_a_run_file_that_cannot_be_created_is_bad_input(tmp_path, capsys):
     assert len(err.strip().splitlines()) == 1
 
 
+def test_a_run_that_would_not_fit_is_refused_before_anything_moves(tmp_path):
+    import resource
+    import signal
+
+    def small_files_only():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails (EFBIG) instead of killing
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
+
+    out = tmp_path / "big.h5"
+    proc = subprocess.run([sys.executable, "-m", "coactbench.cli", "run", str(PROTOCOLS / "sweep.yaml"), "-o", str(out),
+                           "-q"], preexec_fn=small_files_only, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip() == (f"error: {out}: the run file needs up to 8.4 MB and this process may write files "
+                                   "of at most 0.4 MB (ulimit -f)")
+    assert not out.exists()
+
+
+def test_the_size_estimate_bounds_a_real_run_file(example_run):
+    from coactbench.storage import estimated_run_bytes
+
+    run = read_run(example_run("wall"))
+    size = run.path.stat().st_size
+    estimate = estimated_run_bytes(run.n, len(run.truth))
+    assert size <= estimate <= 2 * size + 1_000_000
+
+
 def test_unknown_device_is_bad_input(tmp_path, capsys):
     assert main(["run", str(PROTOCOLS / "step.yaml"), "--device", "usb", "--out", str(tmp_path)]) == 2
     assert "--device" in capsys.readouterr().err
