@@ -147,31 +147,22 @@ def test_ctrl_c_aborts_keeps_samples_and_exits_130(tmp_path):
     assert any(e.message.startswith("safe stop: USM held and disabled") for e in run.events)
 
 
-def test_sigterm_aborts_like_ctrl_c(tmp_path):
-    out = tmp_path / "terminated.h5"
+@pytest.mark.parametrize("signals, why", [((signal.SIGTERM,), "terminated (SIGTERM)"),
+                                          # an impatient user: the second Ctrl-C 2 ms after the first
+                                          ((signal.SIGINT, signal.SIGINT), "interrupted by the user (Ctrl-C)")])
+def test_sigterm_and_a_double_ctrl_c_abort_like_ctrl_c(tmp_path, signals, why):
+    out = tmp_path / "stopped.h5"
     proc = _start_realtime(out, "step")
     _wait_for_file(out, proc)
     time.sleep(1.0)
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=20)
-    assert proc.returncode == 130
-    run = read_run(out)
-    assert run.attrs["status"] == "aborted" and "SIGTERM" in run.attrs["status_reason"]
-
-
-def test_an_impatient_double_ctrl_c_still_saves_the_run(tmp_path):
-    out = tmp_path / "twice.h5"
-    proc = _start_realtime(out, "step")
-    _wait_for_file(out, proc)
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
-    time.sleep(0.002)
-    proc.send_signal(signal.SIGINT)
+    for signum in signals:
+        proc.send_signal(signum)
+        time.sleep(0.002)
     _, stderr = proc.communicate(timeout=20)
     assert proc.returncode == 130, stderr
     assert "Traceback" not in stderr
     run = read_run(out)
-    assert run.attrs["status"] == "aborted" and "Ctrl-C" in run.attrs["status_reason"]
+    assert run.attrs["status"] == "aborted" and run.attrs["status_reason"] == why
     assert run.attrs["samples_sha256"] == run.computed_samples_sha256()
     assert any(e.message.startswith("safe stop: USM held and disabled") for e in run.events)
 

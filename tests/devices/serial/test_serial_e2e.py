@@ -9,6 +9,7 @@ a tick 50 ms late aborts a run (the runner's overrun limit).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -293,58 +294,53 @@ def test_the_operator_is_told_what_to_do(make_emulator, tmp_path):
     assert read_run(out).status == "complete"
 
 
-def _start_at_a_terminal(protocol_path: Path, rig_path: Path, out: Path):
-    """The run with a pseudo-terminal as stdin, as a technician starts it; returns (proc, master fd, prompt)."""
+@contextlib.contextmanager
+def _run_at_a_terminal(make_emulator, tmp_path: Path):
+    """The step run started with a pseudo-terminal as stdin, as a technician starts it.
+
+    Yields (emulator, process, pty master fd, what stderr showed up to the prompt, run file).
+    """
     import pty
     import select
     import time
 
-    master, slave = pty.openpty()
-    proc = subprocess.Popen([sys.executable, "-m", "coactbench.cli", "run", str(protocol_path), "--rig", str(rig_path),
-                             "--device", "serial", "-o", str(out)], cwd=out.parent, stdin=slave,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    os.close(slave)
-    seen = b""
-    deadline = time.monotonic() + 30
-    while b"Press Enter" not in seen and time.monotonic() < deadline and proc.poll() is None:
-        if select.select([proc.stderr], [], [], 0.2)[0]:
-            seen += os.read(proc.stderr.fileno(), 4096)
-    return proc, master, seen.decode()
-
-
-def test_at_a_terminal_the_run_waits_for_enter(make_emulator, tmp_path):
     protocol_path = tmp_path / "step.yaml"
     protocol_path.write_text(STEP_WITH_INSTRUCTIONS)
     emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
     out = tmp_path / "at-terminal.h5"
-    proc, master, prompt = _start_at_a_terminal(protocol_path, rig_path, out)
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "coactbench.cli", "run", str(protocol_path), "--rig", str(rig_path),
+                             "--device", "serial", "-o", str(out)], cwd=tmp_path, stdin=slave,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    os.close(slave)
     try:
-        assert "operator: Take the link off" in prompt and "step-short: 1.3 s. Press Enter to start" in prompt, prompt
-        assert emu.received["EN 1"] == 0 and not out.exists()  # nothing moves, nothing written, until Enter
-        os.write(master, b"\n")
-        proc.communicate(timeout=60)
+        seen = b""
+        deadline = time.monotonic() + 30
+        while b"Press Enter" not in seen and time.monotonic() < deadline and proc.poll() is None:
+            if select.select([proc.stderr], [], [], 0.2)[0]:
+                seen += os.read(proc.stderr.fileno(), 4096)
+        yield emu, proc, master, seen.decode(), out
     finally:
         os.close(master)
         if proc.poll() is None:
             proc.kill()
+
+
+def test_at_a_terminal_the_run_waits_for_enter(make_emulator, tmp_path):
+    with _run_at_a_terminal(make_emulator, tmp_path) as (emu, proc, master, prompt, out):
+        assert "operator: Take the link off" in prompt and "step-short: 1.3 s. Press Enter to start" in prompt, prompt
+        assert emu.received["EN 1"] == 0 and not out.exists()  # nothing moves, nothing written, until Enter
+        os.write(master, b"\n")
+        proc.communicate(timeout=60)
     assert proc.returncode == 0
     assert read_run(out).status == "complete" and emu.received["EN 1"] == 1
 
 
 def test_ctrl_c_at_the_prompt_cancels_and_writes_nothing(make_emulator, tmp_path):
-    protocol_path = tmp_path / "step.yaml"
-    protocol_path.write_text(STEP_WITH_INSTRUCTIONS)
-    emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
-    out = tmp_path / "cancelled.h5"
-    proc, master, prompt = _start_at_a_terminal(protocol_path, rig_path, out)
-    try:
+    with _run_at_a_terminal(make_emulator, tmp_path) as (emu, proc, master, prompt, out):
         assert "Press Enter" in prompt, prompt
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=20)
-    finally:
-        os.close(master)
-        if proc.poll() is None:
-            proc.kill()
     assert proc.returncode == 130
     assert stderr.decode().strip().splitlines()[-1] == "error: cancelled before the start; no run file was written"
     assert not out.exists() and emu.received["EN 1"] == 0
