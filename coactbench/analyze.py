@@ -7,6 +7,7 @@ RunAnalysis; commands/analyze.py does the files.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -19,7 +20,7 @@ from . import __version__
 from .errors import InputError
 from .protocol import protocol_from_text
 from .rig import RigConfig, rig_from_text
-from .storage import MODE_EXCITATION, RunData
+from .storage import MODE_EXCITATION, RunData, analysis_path
 
 ANALYSIS_FORMAT = "coactbench.analysis"
 ANALYSIS_FORMAT_VERSION = 1
@@ -122,6 +123,32 @@ def analyze_run(run: RunData) -> RunAnalysis:
         warnings = [f"the run's status is {run.status}" + (f" ({reason})" if reason else "")
                     + ": results cover only the samples it recorded"] + list(warnings)
     return RunAnalysis(kind, results, judge(results, protocol.limits), tuple(warnings), tuple(notes))
+
+
+def overall_outcome(verdicts: dict[str, Any]) -> str:
+    """The worst outcome of an analysis file's verdicts: fail, marginal, pass, or none (no limits)."""
+    outcomes = {v.get("outcome") for v in verdicts.values() if isinstance(v, dict)}
+    for outcome in ("fail", "marginal", "pass"):
+        if outcome in outcomes:
+            return outcome
+    return "none"
+
+
+def read_analysis(run: RunData) -> dict[str, Any] | None:
+    """The run's analysis file if it was made from exactly its samples, else None."""
+    target = analysis_path(run.path)
+    if not target.exists():
+        return None
+    try:
+        doc = json.loads(target.read_text(encoding="utf-8"))
+    except (ValueError, OSError):
+        return None
+    return doc if isinstance(doc, dict) and doc.get("samples_sha256") == run.samples_sha256 else None
+
+
+def analysis_is_current(run: RunData) -> bool:
+    """Whether the run has an analysis file made from exactly its samples."""
+    return read_analysis(run) is not None
 
 
 def analysis_document(run: RunData, analysis: RunAnalysis) -> dict[str, Any]:

@@ -244,3 +244,11 @@ def test_no_argument_analyses_only_runs_lacking_a_current_analysis(tmp_path, mon
     target.write_text(json.dumps(doc))
     assert main(["analyze"]) == 0
     assert "wrote runs/" in capsys.readouterr().out
+
+
+def test_overall_outcome_is_the_worst():
+    from coactbench.analyze import overall_outcome
+
+    assert overall_outcome({}) == "none"
+    assert overall_outcome({"a": {"outcome": "pass"}, "b": {"outcome": "marginal"}}) == "marginal"
+    assert overall_outcome({"a": {"outcome": "fail"}, "b": {"outcome": "marginal"}}) == "fail"

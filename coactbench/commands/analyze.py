@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from ..analyze import analysis_document, analyze_run
+from ..analyze import analysis_document, analysis_is_current, analyze_run
 from ..errors import InputError, LimitFailed
 from ..storage import RunData, analysis_path, read_run, write_json_atomic
 
@@ -23,23 +23,11 @@ def register(app: typer.Typer) -> None:
     app.command("analyze")(analyze)
 
 
-def is_current(run: RunData) -> bool:
-    """Whether the run has an analysis file made from exactly its samples."""
-    target = analysis_path(run.path)
-    if not target.exists():
-        return False
-    try:
-        doc = json.loads(target.read_text(encoding="utf-8"))
-    except (ValueError, OSError):
-        return False
-    return isinstance(doc, dict) and doc.get("samples_sha256") == run.samples_sha256
-
-
 def _pending_runs(folder: Path) -> list[RunData]:
     if not folder.is_dir():
         raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
     runs = (read_run(p) for p in sorted(folder.glob("*.h5")))
-    return [run for run in runs if not is_current(run)]
+    return [run for run in runs if not analysis_is_current(run)]
 
 
 def analyze(

@@ -1,4 +1,9 @@
-"""`coactbench show RUN.h5`: metadata, status, channels, events, timing and sizes of a run file."""
+"""`coactbench show [RUN.h5 | FOLDER]`: one run file in detail, or a folder's runs one line each.
+
+A run file: metadata, status, channels, events, timing and size. A folder (default ./runs):
+every run file in it with its kind, status, start, duration and analysis (current, with its
+verdict, stale, or none), so a technician sees at a glance what is left to analyse or redo.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from ..errors import InputError
 from ..storage import read_run
 
 console = Console(highlight=False)
@@ -30,10 +36,15 @@ def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:
 
 
 def show(
-    run_file: Path = typer.Argument(..., metavar="RUN.h5"),
+    run_file: Path = typer.Argument(Path("runs"), metavar="RUN.h5|FOLDER", help="A run file, or a folder of them (default: runs)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
 ) -> None:
-    """Show a run file's metadata, status and reason, channels, events and timing."""
+    """Show a run file's metadata, status and reason, channels, events and timing; or list a folder's runs."""
+    if run_file.is_dir():
+        _show_folder(run_file, as_json)
+        return
+    if not run_file.exists() and run_file == Path("runs"):
+        raise InputError("runs: no such folder; give a run file, or run `coactbench run` first")
     run = read_run(run_file)
     s = run.samples
     duration = float(s["t"][-1] - s["t"][0] + 1.0 / float(run.attrs.get("sample_hz", 1000))) if run.n else 0.0
@@ -90,3 +101,67 @@ def _range(values) -> tuple[str, str]:
         return "", ""
     # + 0.0 turns a negative zero (a force that was -0.0 before contact) into 0
     return f"{values.min() + 0.0:.4g}", f"{values.max() + 0.0:.4g}"
+
+
+def folder_listing(folder: Path) -> list[dict]:
+    """One entry per run file in `folder` (sorted by name, that is by start time); unreadable ones say why.
+
+    `analysis` is the current analysis's verdict (pass, marginal, fail, or "no limits"),
+    "stale" when the analysis file was made from other samples, or "not analysed".
+    """
+    from ..analyze import overall_outcome, read_analysis
+    from ..storage import analysis_path
+
+    rows = []
+    for path in sorted(folder.glob("*.h5")):
+        try:
+            run = read_run(path, with_truth=False)
+        except InputError as exc:
+            rows.append({"file": path.name, "error": str(exc).removeprefix(f"{path}: ")})
+            continue
+        a = run.attrs
+        doc = read_analysis(run)
+        if doc is not None:
+            analysis = overall_outcome(doc.get("verdicts", {})).replace("none", "no limits")
+        else:
+            analysis = "stale" if analysis_path(path).exists() else "not analysed"
+        rows.append({"file": path.name, "kind": a.get("kind", ""), "name": a.get("name", ""), "status": run.status,
+                     "reason": a.get("status_reason", ""), "device": a.get("device", ""),
+                     "started_utc": a.get("started_utc", ""),
+                     "duration_s": run.n / float(a.get("sample_hz") or 1000), "samples": run.n, "analysis": analysis})
+    return rows
+
+
+ANALYSIS_STYLE = {"pass": "green", "fail": "bold red", "marginal": "yellow", "no limits": "", "stale": "yellow",
+                  "not analysed": "dim"}
+
+
+def _show_folder(folder: Path, as_json: bool) -> None:
+    rows = folder_listing(folder)
+    if as_json:
+        print(json.dumps({"folder": str(folder), "runs": rows}, indent=2, default=str))
+        return
+    table = Table(title=f"{folder}: {len(rows)} run file(s)", title_justify="left")
+    # in a narrow terminal the kind goes first (the file name carries the protocol's name),
+    # then the file name gives way (…); never the status or the verdict
+    with_kind = console.width >= 100
+    table.add_column("file", no_wrap=True, overflow="ellipsis", max_width=max(16, console.width - (60 if with_kind else 43)))
+    if with_kind:
+        table.add_column("kind", no_wrap=True)
+    table.add_column("status", no_wrap=True)
+    table.add_column("s", justify="right", no_wrap=True)
+    table.add_column("analysis", min_width=12)
+    for r in rows:
+        if "error" in r:
+            cells = [r["file"], "[red]unreadable[/]", "", r["error"].split(" (")[0]]
+        else:
+            shown = r["analysis"].upper() if r["analysis"] in ("pass", "marginal", "fail") else r["analysis"]
+            cells = [r["file"], f"[{STATUS_STYLE.get(r['status'], '')}]{r['status']}[/]", f"{r['duration_s']:.1f}",
+                     f"[{ANALYSIS_STYLE[r['analysis']]}]{shown}[/]"]
+        if with_kind:
+            cells.insert(1, r.get("kind", ""))
+        table.add_row(*cells)
+    console.print(table)
+    waiting = sum(r.get("analysis") in ("stale", "not analysed") for r in rows)
+    if waiting:
+        console.print(f"{waiting} run(s) without a current analysis: `coactbench analyze` analyses them", markup=False)

@@ -26,6 +26,7 @@ from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup
 
 from .. import __version__
+from ..analyze import overall_outcome
 from ..errors import InputError
 from ..storage import RunData, analysis_path, read_run, write_text_atomic
 from .figures import FigureContext, FigureSvg, figures_for
@@ -235,14 +236,6 @@ def result_rows(kind: str, results: dict[str, Any], verdicts: dict[str, Any]) ->
             why=str(verdict.get("why", "")), paper=paper_text, paper_where=where, paper_note=note,
             structured=structured))
     return rows
-
-
-def overall_outcome(verdicts: dict[str, Any]) -> str:
-    outcomes = {v.get("outcome") for v in verdicts.values() if isinstance(v, dict)}
-    for outcome in ("fail", "marginal", "pass"):
-        if outcome in outcomes:
-            return outcome
-    return "none"
 
 
 def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from coactbench.cli import main
 from coactbench.storage import read_run
 from tests.conftest import PROTOCOLS
@@ -137,3 +139,37 @@ def test_console_script_gives_one_line_errors_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "no such file" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_show_a_folder_lists_every_run_with_its_analysis(example_run, tmp_path, capsys):
+    import shutil
+
+    folder = tmp_path / "runs"
+    folder.mkdir()
+    for name in ("step", "wall"):
+        shutil.copy(example_run(name), folder / f"{name}.h5")
+    assert main(["analyze", str(folder / "step.h5")]) == 0
+    # an analysis made from other samples is stale; a file that is not HDF5 is listed, not fatal
+    shutil.copy(folder / "step.analysis.json", folder / "wall.analysis.json")
+    shutil.copy(example_run("wall"), folder / "wall-again.h5")
+    (folder / "notes.h5").write_text("not a run")
+    capsys.readouterr()
+    assert main(["show", str(folder), "--json"]) == 0
+    listing = json.loads(capsys.readouterr().out)
+    by_file = {r["file"]: r for r in listing["runs"]}
+    assert list(by_file) == ["notes.h5", "step.h5", "wall-again.h5", "wall.h5"]
+    assert by_file["step.h5"]["analysis"] == "pass" and by_file["step.h5"]["kind"] == "step"
+    assert by_file["wall.h5"]["analysis"] == "stale"
+    assert by_file["wall-again.h5"]["analysis"] == "not analysed"
+    assert by_file["wall-again.h5"]["duration_s"] == pytest.approx(9.7) and by_file["wall-again.h5"]["status"] == "complete"
+    assert by_file["notes.h5"]["error"].startswith("not a readable HDF5 file")
+    assert main(["show", str(folder)]) == 0
+    out = capsys.readouterr().out
+    assert "PASS" in out and "stale" in out and "not analysed" in out and "unreadable" in out
+    assert "2 run(s) without a current analysis" in out
+
+
+def test_show_without_a_runs_folder_says_so(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["show"]) == 2
+    assert capsys.readouterr().err.strip() == "error: runs: no such folder; give a run file, or run `coactbench run` first"

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from coactbench.report.build import fmt_number, limit_text, model_text, overall_outcome, result_rows
+from coactbench.report.build import fmt_number, limit_text, model_text, result_rows
 from coactbench.report.figures import MAX_LINE_POINTS, even_pick, thin, to_svg
 from coactbench.report.paper import PAPER_TF, PAPER_VALUES
 
@@ -38,12 +38,6 @@ def test_numbers_models_and_limits_read_as_a_person_writes_them():
     assert limit_text({"min": 80, "max": None, "marginal": 2}) == "≥ 80 (marginal within 2)"
     assert limit_text({"min": None, "max": 0.01}) == "≤ 0.01"
     assert limit_text({"min": 1, "max": 2}) == "1 … 2"
-
-
-def test_overall_outcome_is_the_worst():
-    assert overall_outcome({}) == "none"
-    assert overall_outcome({"a": {"outcome": "pass"}, "b": {"outcome": "marginal"}}) == "marginal"
-    assert overall_outcome({"a": {"outcome": "fail"}, "b": {"outcome": "marginal"}}) == "fail"
 
 
 def test_result_rows_put_limits_verdicts_and_the_paper_beside_each_result():
