@@ -2,11 +2,11 @@
 
 A KeyboardInterrupt raised asynchronously can land inside a weakref callback or a finaliser,
 where Python prints "Exception ignored" and swallows it: the run then carries on and exits 0.
-So while a run (or the emulator) is going, the first SIGINT or SIGTERM only records why it
-should stop; the loop looks at `reason` once per tick and stops through its normal safe path.
-A second Ctrl-C raises KeyboardInterrupt at once, for a loop that no longer answers, unless
-the run is already finishing (`finishing()`): the safe stop and the closing of the file are
-never cut short.
+So while a run (or the emulator) is going, SIGINT and SIGTERM only record why it should
+stop; the loop looks at `reason` once per tick and stops through its normal safe path.
+Pressing Ctrl-C again changes nothing: the loop always answers within a tick, because every
+device read has a timeout. (A process that truly hangs can still be killed; its run file
+keeps every sample flushed before, see storage.py.)
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ _REASONS = {signal.SIGINT: "interrupted by the user (Ctrl-C)", signal.SIGTERM: "
 
 
 class StopRequests:
-    """Context manager: while inside, SIGINT and SIGTERM set `reason` instead of raising.
+    """Context manager: while inside, SIGINT and SIGTERM set `reason` (the first one's) instead of raising.
 
     Outside the main thread signals cannot be handled, so it does nothing there and `reason`
     stays None.
@@ -26,16 +26,11 @@ class StopRequests:
 
     def __init__(self) -> None:
         self.reason: str | None = None
+        self.count = 0
         self._old: dict[int, object] = {}
-        self._finishing = False
-
-    def finishing(self) -> None:
-        """From now on signals are only recorded: what follows must run to its end."""
-        self._finishing = True
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
-        if self.reason is not None and signum == signal.SIGINT and not self._finishing:
-            raise KeyboardInterrupt
+        self.count += 1
         if self.reason is None:
             self.reason = _REASONS[signum]
 

@@ -221,7 +221,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             status, reason = "aborted", str(exc)
             writer.event(t, "error", f"abort: {exc}")
         except (KeyboardInterrupt, _StopRequested) as exc:
-            # a second Ctrl-C raises KeyboardInterrupt wherever the loop was
+            # KeyboardInterrupt only when signals could not be taken over (not the main thread)
             status = "aborted"
             reason = str(exc) if isinstance(exc, _StopRequested) else "interrupted by the user (Ctrl-C)"
             writer.event(t, "error", f"abort: {reason}")
@@ -236,7 +236,6 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             writer.event(t, "error", reason)
             raise
         finally:
-            stops.finishing()
             _safe_stop(devices, last_constraint, writer, t)
             extra = {f"link_{name}_{key}": value for name, stats in devices.link_stats.items()
                      for key, value in stats.as_dict().items()}

@@ -2,8 +2,6 @@
 import os
 import signal
 
-import pytest
-
 from coactbench.interrupts import StopRequests
 
 
@@ -25,16 +23,8 @@ def test_sigterm_is_named():
     assert stops.reason == "terminated (SIGTERM)"
 
 
-def test_a_second_ctrl_c_raises_for_a_loop_that_no_longer_answers():
-    with pytest.raises(KeyboardInterrupt):
-        with StopRequests():
-            os.kill(os.getpid(), signal.SIGINT)
-            os.kill(os.getpid(), signal.SIGINT)
-
-
-def test_once_finishing_a_second_ctrl_c_is_only_recorded():
+def test_pressing_ctrl_c_again_is_only_counted():
     with StopRequests() as stops:
-        os.kill(os.getpid(), signal.SIGINT)
-        stops.finishing()
-        os.kill(os.getpid(), signal.SIGINT)  # must not raise: the file is being closed
-    assert stops.reason == "interrupted by the user (Ctrl-C)"
+        for _ in range(3):
+            os.kill(os.getpid(), signal.SIGINT)
+    assert stops.reason == "interrupted by the user (Ctrl-C)" and stops.count == 3

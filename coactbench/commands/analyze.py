@@ -12,7 +12,7 @@ from rich.table import Table
 
 from ..analyze import analysis_document, analysis_is_current, analyze_run
 from ..errors import InputError, LimitFailed
-from ..storage import RunData, analysis_path, read_run, write_json_atomic
+from ..storage import analysis_path, read_run, write_json_atomic
 
 console = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -23,11 +23,10 @@ def register(app: typer.Typer) -> None:
     app.command("analyze")(analyze)
 
 
-def _pending_runs(folder: Path) -> list[RunData]:
+def _pending_runs(folder: Path) -> list[Path]:
     if not folder.is_dir():
         raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
-    runs = (read_run(p) for p in sorted(folder.glob("*.h5")))
-    return [run for run in runs if not analysis_is_current(run)]
+    return [p for p in sorted(folder.glob("*.h5")) if not analysis_is_current(read_run(p, with_truth=False))]
 
 
 def analyze(
@@ -36,13 +35,20 @@ def analyze(
     as_json: bool = typer.Option(False, "--json", help="Print {\"analyses\": [...]} on stdout and nothing else."),
 ) -> None:
     """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json."""
-    # read and check every file before writing anything, so bad input leaves no partial work
-    runs = [read_run(p) for p in run_files] if run_files else _pending_runs(Path("runs"))
-    if not runs and not as_json:
+    # check every file before writing anything, so bad input leaves no partial work; then read
+    # them again one at a time, so a folder of long runs never sits in memory at once
+    if run_files:
+        for path in run_files:
+            read_run(path, with_truth=False)
+        paths = list(run_files)
+    else:
+        paths = _pending_runs(Path("runs"))
+    if not paths and not as_json:
         console.print("nothing to analyse: every run in runs/ has a current analysis")
     documents = []
     failed = []
-    for run in runs:
+    for path in paths:
+        run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
         try:
             analysis = analyze_run(run)
         except ValueError as exc:
