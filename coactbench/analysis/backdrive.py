@@ -220,14 +220,15 @@ def _regression_window_s(t: np.ndarray, link_deg: np.ndarray, link_radius_m: flo
     if count_m is None or not np.any(use):
         return base_s
     dt = float(np.median(np.diff(t)))
+    chosen_s = base_s
     for factor in (1, 2, 4, 8):
-        window_s = base_s * factor
-        window = _window_samples(window_s, dt, polyorder)
+        window = _window_samples(base_s * factor, dt, polyorder)
         if window >= t.size:
-            break
-        _, a, _ = tip_kinematics(t, link_deg, link_radius_m, smoothing_window_s=window_s, polyorder=polyorder)
+            break  # the record is too short for this window: keep the last that fits
+        chosen_s = window * dt
+        _, a, _ = tip_kinematics(t, link_deg, link_radius_m, smoothing_window_s=chosen_s, polyorder=polyorder)
         kernel = signal.savgol_coeffs(window, polyorder, deriv=2, delta=dt)
         noise = 2.0 * count_m / math.sqrt(12.0) * float(np.linalg.norm(kernel))
         if noise <= 0.15 * float(np.std(a[use])):
-            return window * dt
-    return base_s * factor
+            break
+    return chosen_s

@@ -99,3 +99,32 @@ def test_bad_inputs():
         backdrive_analysis(t, np.zeros_like(t), np.zeros_like(t), 0.0)
     with pytest.raises(ValueError):
         backdrive_analysis(t, np.zeros_like(t), np.zeros_like(t), RADIUS_M, free_space=np.zeros(t.size, bool))
+
+
+def test_slow_motion_gets_a_longer_regression_window_and_an_unbiased_mass():
+    """A slow hand accelerates little: the 50 ms acceleration is mostly quantisation noise there."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 60.0, 0.001)
+    w = 2 * np.pi * np.array([0.07, 0.11, 0.17])
+    amps, phases = np.radians([20.0, 12.0, 6.0]), rng.uniform(0, 2 * np.pi, 3)
+    theta = (amps * np.sin(np.outer(t, w) + phases)).sum(axis=1)
+    v = (amps * w * np.cos(np.outer(t, w) + phases)).sum(axis=1) * RADIUS_M
+    acc = (-amps * w**2 * np.sin(np.outer(t, w) + phases)).sum(axis=1) * RADIUS_M
+    force = FC_N * np.sign(v) + B_N_S_PER_M * v + MASS_KG * acc + 0.01 * rng.standard_normal(t.size)
+    link = quantise(np.degrees(theta))
+    fixed = backdrive_analysis(t, link, force, RADIUS_M, resolution_deg=COUNT_DEG, regression_window_s=0.05)
+    chosen = backdrive_analysis(t, link, force, RADIUS_M, resolution_deg=COUNT_DEG)
+    print(f"\nslow motion: m {fixed.apparent_mass_kg:.4f} kg at 50 ms, {chosen.apparent_mass_kg:.4f} kg at "
+          f"{chosen.regression_window_s * 1e3:.0f} ms (truth {MASS_KG:.4f} kg)")
+    assert chosen.regression_window_s > 0.05
+    assert chosen.smoothing_window_s == pytest.approx(0.051)  # the statistics keep theirs
+    assert fixed.apparent_mass_kg < 0.9 * MASS_KG  # the bias this guards against
+    assert chosen.apparent_mass_kg == pytest.approx(MASS_KG, rel=0.10)
+    lo, hi = chosen.ci95["apparent_mass_kg"]
+    assert lo <= MASS_KG <= hi
+
+
+def test_a_short_record_keeps_a_window_that_fits():
+    t, link, force, _, _ = _motion(duration_s=0.5)
+    result = backdrive_analysis(t, link, force, RADIUS_M, resolution_deg=COUNT_DEG)
+    assert result.regression_window_s < 0.5
