@@ -248,7 +248,9 @@ def _analyse_step(run: RunData, protocol, rig: RigConfig):
 
 def _contacts_from_encoders(run: RunData, rig: RigConfig) -> int | None:
     """Contacts as the runner counts them: |link - constraint| reaching the max clearance less a count."""
-    if any(e.message.startswith("absent in the CSV") and "constraint" in e.message for e in run.events):
+    from .importer import ABSENT_EVENT_PREFIXES
+
+    if any(e.message.startswith(ABSENT_EVENT_PREFIXES) and "constraint" in e.message for e in run.events):
         return None
     gap = np.abs(run.samples["link"] - run.samples["constraint"])
     on = gap >= rig.geometry.max_clearance_deg - rig.link_encoder.resolution_deg - 1e-9

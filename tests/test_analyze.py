@@ -52,8 +52,8 @@ def test_mls_run_recovers_the_rigs_transfer_function(example_run, capsys):
     assert doc["samples_sha256"] == run.attrs["samples_sha256"]
 
 
-def _lsim_csv(tmp_path, tf, seed=4, ts=1e-3, noise_deg=0.01, res_deg=0.022):
-    """MLS data through a plant with scipy.signal.lsim: held command, delay, quantised, noisy."""
+def _lsim_data(tf, seed=4, ts=1e-3, noise_deg=0.01, res_deg=0.022):
+    """MLS data through a plant with scipy.signal.lsim: held command, delay, quantised, noisy; (t, u, y, y_true)."""
     from coactbench.analysis.signals import mls_sequence
 
     rng = np.random.default_rng(seed)
@@ -68,7 +68,11 @@ def _lsim_csv(tmp_path, tf, seed=4, ts=1e-3, noise_deg=0.01, res_deg=0.022):
     _, y_fine, _ = signal.lsim(signal.lti(tf["num"], tf["den"]), u_del, t_fine)
     y_true = y_fine[::fine]
     y = np.round((y_true + rng.normal(0, noise_deg, y_true.size)) / res_deg) * res_deg
-    t = np.arange(u.size) * ts
+    return np.arange(u.size) * ts, u, y, y_true
+
+
+def _lsim_csv(tmp_path, tf, **kwargs):
+    t, u, y, y_true = _lsim_data(tf, **kwargs)
     path = tmp_path / "legacy_log.csv"
     with path.open("w") as f:
         f.write("time [s],setpoint,usm_angle,comment\n")
@@ -93,6 +97,30 @@ def test_imported_lsim_data_of_another_plant(tmp_path, capsys):
     n_est = results["estimation_samples"]["value"]
     best = fit_percent(y[n_est:], y_true[n_est:])
     assert results["fit_percent"]["value"] >= best - 1.0
+
+
+@pytest.mark.parametrize("version", ["5", "7.3"])
+def test_imported_matlab_file_of_another_plant(tmp_path, capsys, version):
+    """A MATLAB workspace as a lab's scripts save it: a struct (v5) or HDF5 datasets (-v7.3)."""
+    import h5py
+    from scipy import io
+
+    other = {"num": [50.0, 20000.0], "den": [1.0, 150.0, 25000.0], "delay_s": 0.004}
+    t, u, y, y_true = _lsim_data(other, seed=6)
+    path = tmp_path / "session.mat"
+    if version == "5":
+        io.savemat(path, {"log": {"time": t, "setpoint": u, "usm": y}, "notes": "rig 2"})
+    else:
+        with h5py.File(path, "w", userblock_size=512) as f:  # MATLAB's layout: row vectors, a 512-byte header
+            for name, values in (("time", t), ("setpoint", u), ("usm", y)):
+                f.create_dataset(f"log/{name}", data=values.reshape(1, -1)).attrs["MATLAB_class"] = np.bytes_("double")
+    out = tmp_path / "imported.h5"
+    assert main(["import", str(path), "--kind", "mls", "--map", "log.time=t", "--map", "log.setpoint=command",
+                 "--map", "log.usm=constraint", "-o", str(out)]) == 0
+    np.testing.assert_allclose(read_run(out).samples["constraint"], y)
+    capsys.readouterr()
+    assert main(["analyze", str(out), "--json"]) == 0
+    _check_model(json.loads(capsys.readouterr().out)["analyses"][0]["results"], other)
 
 
 @pytest.mark.parametrize("body, line, field, what", [

@@ -64,7 +64,7 @@ def test_missing_force_axes_read_as_zero(tmp_path, capsys):
     assert main(["import", str(csv_path), "--kind", "free_space", "-o", str(out)]) == 0
     run = read_run(out)
     assert np.all(run.samples["force"][:, :2] == 0) and np.all(run.samples["force"][:, 2] == 0.3)
-    assert any("absent in the CSV, recorded as 0: command, constraint, force_x, force_y" in e.message for e in run.events)
+    assert any("absent in the data file, recorded as 0: command, constraint, force_x, force_y" in e.message for e in run.events)
 
 
 def test_bad_mapping_is_input_error(tmp_path, capsys):
@@ -106,3 +106,61 @@ def test_arbitrary_csv_is_a_run_or_one_clear_error(tmp_path_factory, header, row
         assert not out.exists()
     else:
         assert read_run(out).n >= 20
+
+
+def _mat(tmp_path, **variables):
+    from scipy import io
+
+    path = tmp_path / "data.mat"
+    io.savemat(path, variables)
+    return path
+
+
+T = np.arange(100) * 0.001
+
+
+@pytest.mark.parametrize("variables, message", [
+    ({"t": T, "command": np.zeros(100), "constraint": np.zeros(99)},
+     "constraint: has 99 samples, but the time has 100"),
+    ({"t": T, "command": np.zeros(100), "constraint": np.where(np.arange(100) == 7, np.nan, 0.0)},
+     "constraint[8]: nan is not a finite number"),
+    ({"t": T, "command": np.zeros((100, 2)), "constraint": np.zeros(100)},
+     "command: is a 100x2 array; each channel must be a vector"),
+    ({"t": np.r_[T[:50], T[49:99]], "command": np.zeros(100), "constraint": np.zeros(100)},
+     "t[51]: time does not increase (0.049 s, then 0.049 s)"),
+    ({"t": T, "command": np.zeros(100)},
+     "constraint: the mls analysis needs variable(s) constraint; the file has t, command (rename with --map SRC=constraint)"),
+    ({"label": "only text"},
+     "the file holds no numeric variables"),
+])
+def test_bad_matlab_files_are_one_clear_error_and_write_nothing(tmp_path, capsys, variables, message):
+    path = _mat(tmp_path, **variables)
+    out = tmp_path / "x.h5"
+    assert main(["import", str(path), "--kind", "mls", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {path}: ") and message in err, err
+    assert len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_a_file_named_mat_that_is_not_matlab(tmp_path, capsys):
+    path = tmp_path / "data.mat"
+    path.write_text("t,command\n0,0\n")
+    assert main(["import", str(path), "--kind", "mls", "-o", str(tmp_path / "x.h5")]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {path}: not a readable MATLAB file (")
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(prefix=st.sampled_from([b"", b"MATLAB 5.0 MAT-file", b"\x89HDF\r\n\x1a\n"]), body=st.binary(max_size=400))
+def test_arbitrary_bytes_named_mat_are_one_clear_error(tmp_path_factory, prefix, body):
+    from coactbench.errors import InputError
+    from coactbench.importer import import_csv
+    from coactbench.rig import load_rig
+
+    folder = tmp_path_factory.mktemp("fuzz-mat")
+    path = folder / "data.mat"
+    path.write_bytes(prefix + body)
+    out = folder / "run.h5"
+    with pytest.raises(InputError) as caught:
+        import_csv(path, "mls", out, load_rig(), mapping={})
+    assert "\n" not in str(caught.value) and str(caught.value).startswith(f"{path}: ")
+    assert not out.exists()

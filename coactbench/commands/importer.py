@@ -1,4 +1,4 @@
-"""`coactbench import`: a CSV log from another tool, as a run file every analysis can read."""
+"""`coactbench import`: a CSV log or a MATLAB .mat file from another tool, as a run file every analysis can read."""
 
 from __future__ import annotations
 
@@ -18,17 +18,18 @@ def register(app: typer.Typer) -> None:
 
 
 def import_command(
-    csv_file: Path = typer.Argument(..., metavar="DATA.csv", help="CSV with a header row."),
+    csv_file: Path = typer.Argument(..., metavar="DATA.csv|DATA.mat",
+                                    help="CSV with a header row, or a MATLAB .mat file (v4 to v7.3) of vectors."),
     kind: str = typer.Option(..., "--kind", help="step | mls | free_space | clearance_sweep | virtual_wall"),
     mapping: list[str] = typer.Option([], "--map", metavar="SRC=DST",
-                                      help=f"Rename a column to one of: {', '.join(CANONICAL)}."),
+                                      help=f"Rename a column (or .mat variable; struct fields as s.field) to one of: {', '.join(CANONICAL)}."),
     rig_file: Path | None = typer.Option(None, "--rig", metavar="RIG.yaml", help="The rig the data come from."),
     protocol_file: Path | None = typer.Option(None, "--protocol", metavar="PROTOCOL.yaml",
                                               help="The protocol the data were taken with (default: the kind's template)."),
     operator: str = typer.Option("", "--operator", metavar="NAME"),
     out: Path = typer.Option(..., "-o", metavar="RUN.h5", help="The run file to write."),
 ) -> None:
-    """Import DATA.csv as a run file (device=import) so that `analyze` and `report` work on it."""
+    """Import DATA.csv or DATA.mat as a run file (device=import) so that `analyze` and `report` work on it."""
     rig = load_rig(rig_file)
     path = import_csv(csv_file, kind, out, rig, mapping=parse_mapping(mapping), protocol_path=protocol_file,
                       operator=operator)
