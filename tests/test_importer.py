@@ -65,6 +65,19 @@ def test_missing_force_axes_read_as_zero(tmp_path, capsys):
     run = read_run(out)
     assert np.all(run.samples["force"][:, :2] == 0) and np.all(run.samples["force"][:, 2] == 0.3)
     assert any("absent in the data file, recorded as 0: command, constraint, force_x, force_y" in e.message for e in run.events)
+    # the report and `show` name the data file it came from, with its hash
+    import hashlib
+
+    digest = hashlib.sha256(csv_path.read_bytes()).hexdigest()
+    assert main(["analyze", str(out)]) == 0
+    assert main(["report", str(out), "-o", str(tmp_path / "report.html")]) == 0
+    assert f"free.csv (sha256 {digest})" in (tmp_path / "report.html").read_text()
+    capsys.readouterr()
+    assert main(["show", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["attrs"]["source_sha256"] == digest
+    assert main(["show", str(out)]) == 0
+    shown = capsys.readouterr().out
+    assert "free.csv" in shown and digest[:40] in shown.replace("│", "").replace(" ", "").replace("\n", "")
 
 
 def test_bad_mapping_is_input_error(tmp_path, capsys):

@@ -62,13 +62,16 @@ def show(
         return
     a = run.attrs
     meta = Table(title=str(run_file), show_header=False, title_justify="left")
+    meta.add_column("key", no_wrap=True)
+    meta.add_column("value", overflow="fold")  # hashes in full, folded, rather than cut
     style = STATUS_STYLE.get(run.status, "")
     status = run.status + (" (the writer never closed the file: it was killed or is still running)" if run.interrupted else "")
     meta.add_row("status", f"[{style}]{status}[/]")
     if a.get("status_reason"):
         meta.add_row("reason", str(a["status_reason"]))
     for key in ("kind", "name", "run_id", "device", "rig_id", "operator", "seed", "started_utc", "ended_utc",
-                "software_version", "python_version", "host", "protocol_sha256", "samples_sha256"):
+                "software_version", "python_version", "host", "protocol_sha256", "samples_sha256",
+                "source_file", "source_sha256"):
         if key in a:
             meta.add_row(key, str(a[key]))
     meta.add_row("samples", f"{run.n} ({duration:.3f} s at {a.get('sample_hz', '?')} Hz)")

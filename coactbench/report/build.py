@@ -360,6 +360,8 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
         ("protocol sha256", _text(a.get("protocol_sha256"))),
         ("samples sha256", run.samples_sha256),
     ]
+    if a.get("source_file"):  # an imported run: the data file it came from, as it was
+        provenance.insert(1, ("imported from", f"{_text(a['source_file'])} (sha256 {_text(a.get('source_sha256'))})"))
     events = [{"t": f"{e.t:.3f}", "level": e.level, "message": e.message} for e in run.events[:MAX_EVENTS]]
     return {
         "anchor": anchor,
