@@ -11,6 +11,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -134,21 +135,32 @@ def overall_outcome(verdicts: dict[str, Any]) -> str:
     return "none"
 
 
-def read_analysis(run: RunData) -> dict[str, Any] | None:
-    """The run's analysis file if it was made from exactly its samples, else None."""
-    target = analysis_path(run.path)
+def read_analysis_file(run_path: Path | str) -> dict[str, Any] | None:
+    """The analysis file beside the run, parsed; None when there is none. A broken one is an InputError."""
+    target = analysis_path(run_path)
     if not target.exists():
         return None
     try:
         doc = json.loads(target.read_text(encoding="utf-8"))
-    except (ValueError, OSError):
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"{target}: not a readable analysis file ({exc}); run `coactbench analyze {run_path}` again")
+    if not isinstance(doc, dict) or doc.get("format") != ANALYSIS_FORMAT or not isinstance(doc.get("results"), dict):
+        raise InputError(f"{target}: not a coactbench analysis file; run `coactbench analyze {run_path}` again")
+    return doc
+
+
+def current_analysis(run: RunData) -> dict[str, Any] | None:
+    """The run's analysis if it was made from exactly its samples; None if missing, broken or stale."""
+    try:
+        doc = read_analysis_file(run.path)
+    except InputError:
         return None
-    return doc if isinstance(doc, dict) and doc.get("samples_sha256") == run.samples_sha256 else None
+    return doc if doc is not None and doc.get("samples_sha256") == run.samples_sha256 else None
 
 
 def analysis_is_current(run: RunData) -> bool:
     """Whether the run has an analysis file made from exactly its samples."""
-    return read_analysis(run) is not None
+    return current_analysis(run) is not None
 
 
 def analysis_document(run: RunData, analysis: RunAnalysis) -> dict[str, Any]:

@@ -112,7 +112,7 @@ def folder_listing(folder: Path) -> list[dict]:
     `analysis` is the current analysis's verdict (pass, marginal, fail, or "no limits"),
     "stale" when the analysis file was made from other samples, or "not analysed".
     """
-    from ..analyze import overall_outcome, read_analysis
+    from ..analyze import current_analysis, overall_outcome
     from ..storage import analysis_path
 
     rows = []
@@ -123,7 +123,7 @@ def folder_listing(folder: Path) -> list[dict]:
             rows.append({"file": path.name, "error": str(exc).removeprefix(f"{path}: ")})
             continue
         a = run.attrs
-        doc = read_analysis(run)
+        doc = current_analysis(run)
         if doc is not None:
             analysis = overall_outcome(doc.get("verdicts", {})).replace("none", "no limits")
         else:

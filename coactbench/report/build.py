@@ -12,7 +12,6 @@ so the same inputs give the same page byte for byte apart from that one line.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -26,13 +25,12 @@ from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup
 
 from .. import __version__
-from ..analyze import overall_outcome
+from ..analyze import analysis_is_current, overall_outcome, read_analysis_file
 from ..errors import InputError
 from ..storage import RunData, analysis_path, read_run, write_text_atomic
 from .figures import FigureContext, FigureSvg, figures_for
 from .paper import PAPER_TF, paper_value
 
-ANALYSIS_FORMAT = "coactbench.analysis"
 MAX_EVENTS = 200
 COMPLETE = "complete"
 OUTCOMES = ("pass", "marginal", "fail")
@@ -70,25 +68,11 @@ class ReportWritten:
 
 
 
-def read_analysis(run_path: Path) -> dict[str, Any] | None:
-    """The analysis file beside the run, parsed; None when there is none. A broken one is an InputError."""
-    target = analysis_path(run_path)
-    if not target.exists():
-        return None
-    try:
-        doc = json.loads(target.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"{target}: not a readable analysis file ({exc}); run `coactbench analyze {run_path}` again")
-    if not isinstance(doc, dict) or doc.get("format") != ANALYSIS_FORMAT or not isinstance(doc.get("results"), dict):
-        raise InputError(f"{target}: not a coactbench analysis file; run `coactbench analyze {run_path}` again")
-    return doc
-
-
 def load_report_run(run_path: Path | str) -> ReportRun:
     """A run with its current analysis; InputError (one line) when the analysis is missing or stale."""
     run_path = Path(run_path)
     run = read_run(run_path, with_truth=False)
-    doc = read_analysis(run_path)
+    doc = read_analysis_file(run_path)
     if doc is None:
         raise InputError(f"{run_path}: the run has no analysis yet; run `coactbench analyze {run_path}` first")
     if doc.get("samples_sha256") != run.samples_sha256:
@@ -104,9 +88,8 @@ def analysed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
     good, other = [], []
     for path in sorted(folder.glob("*.h5")):
         try:
-            doc = read_analysis(path)
-            current = doc is not None and doc.get("samples_sha256") == read_run(path, with_truth=False).samples_sha256
-        except InputError:
+            current = analysis_is_current(read_run(path, with_truth=False))
+        except InputError:  # an unreadable run file
             current = False
         (good if current else other).append(path)
     return good, other
