@@ -369,6 +369,14 @@ def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
         )
 
 
+def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:
+    """Tick lateness p50, p99 and max, in ms."""
+    ms = np.asarray(tick_late_s, dtype=float) * 1000.0
+    if ms.size == 0:
+        return {"p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
+    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+
+
 def write_text_atomic(path: Path, text: str) -> None:
     """Write text beside its final place, then rename: readers never see half a file.
 

@@ -10,13 +10,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from ..errors import InputError
-from ..storage import read_run
+from ..storage import read_run, timing_stats
 
 console = Console(highlight=False)
 
@@ -25,14 +24,6 @@ STATUS_STYLE = {"complete": "green", "aborted": "red", "failed": "red", "interru
 
 def register(app: typer.Typer) -> None:
     app.command("show")(show)
-
-
-def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:
-    """Tick lateness p50, p99 and max, in ms."""
-    if tick_late_s.size == 0:
-        return {"p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
-    ms = tick_late_s * 1000.0
-    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
 
 
 def show(

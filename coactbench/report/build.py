@@ -27,7 +27,7 @@ from markupsafe import Markup
 from .. import __version__
 from ..analyze import analysis_is_current, overall_outcome, read_analysis_file
 from ..errors import InputError
-from ..storage import RunData, analysis_path, read_run, write_text_atomic
+from ..storage import RunData, analysis_path, read_run, timing_stats, write_text_atomic
 from .figures import FigureContext, FigureSvg, figures_for
 from .paper import PAPER_TF, paper_value
 
@@ -219,12 +219,6 @@ def result_rows(kind: str, results: dict[str, Any], verdicts: dict[str, Any]) ->
             why=str(verdict.get("why", "")), paper=paper_text, paper_where=where, paper_note=note,
             structured=structured))
     return rows
-
-
-def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:
-    from ..commands.show import timing_stats as stats
-
-    return stats(np.asarray(tick_late_s, dtype=float))
 
 
 @dataclass(frozen=True)
