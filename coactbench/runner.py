@@ -10,7 +10,6 @@ hold the constraint where it is, disable the USM, then close the file with its s
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -21,7 +20,7 @@ from .errors import DeviceError, InputError, Interrupted, RecorderFault
 from .interrupts import StopRequests
 from .protocol import ClearanceSweepProtocol, LoadedProtocol, MlsProtocol, StepProtocol, VirtualWallProtocol
 from .rig import Rig
-from .storage import RunWriter, check_room_for, estimated_run_bytes
+from .storage import RunWriter, check_room_for, estimated_run_bytes, os_error_reason
 
 
 class SafetyTrip(Exception):
@@ -124,31 +123,30 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                  progress_every_s: float = 0.05) -> RunResult:
     """Run one protocol to its end (or its fault) and record it in `path`; returns how it ended."""
     p = loaded.model
-    if devices.max_sample_hz is not None and p.sample_hz > devices.max_sample_hz:
-        devices.close()
-        raise InputError(f"{loaded.source}: sample_hz: {p.sample_hz:g} Hz is more than the links carry: "
-                         f"{devices.max_sample_hz_reason}")
     cfg = rig.config
     identities = [vars(i) for i in devices.identities]
     n_ticks = int(math.ceil(p.duration_s * p.sample_hz))
-    try:
-        check_room_for(path, estimated_run_bytes(n_ticks, len(devices.truth.truth_names()) if devices.truth else 0))
-    except InputError:
+    truth_names = devices.truth.truth_names() if devices.truth is not None else None
+    try:  # nothing has moved yet: a refusal closes the devices and leaves no file
+        if devices.max_sample_hz is not None and p.sample_hz > devices.max_sample_hz:
+            raise InputError(f"{loaded.source}: sample_hz: {p.sample_hz:g} Hz is more than the links carry: "
+                             f"{devices.max_sample_hz_reason}")
+        check_room_for(path, estimated_run_bytes(n_ticks, len(truth_names or {})))
+        try:
+            writer = RunWriter(
+                path,
+                attrs={"kind": p.kind, "name": p.name, "device": devices.device, "operator": operator,
+                       "rig_id": cfg.rig_id, "seed": int(seed), "protocol_sha256": loaded.sha256,
+                       "sample_hz": p.sample_hz, "command_hz": p.command_hz},
+                protocol_yaml=loaded.text,
+                rig_yaml=rig.resolved_yaml({"devices": identities} if identities else None),
+                truth_names=truth_names,
+            )
+        except OSError as exc:
+            raise InputError(f"{path}: cannot create the run file ({os_error_reason(exc)}); nothing was run") from None
+    except BaseException:
         devices.close()
         raise
-    try:
-        writer = RunWriter(
-            path,
-            attrs={"kind": p.kind, "name": p.name, "device": devices.device, "operator": operator,
-                   "rig_id": cfg.rig_id, "seed": int(seed), "protocol_sha256": loaded.sha256,
-                   "sample_hz": p.sample_hz, "command_hz": p.command_hz},
-            protocol_yaml=loaded.text,
-            rig_yaml=rig.resolved_yaml({"devices": identities} if identities else None),
-            truth_names=devices.truth.truth_names() if devices.truth is not None else None,
-        )
-    except OSError as exc:
-        devices.close()  # nothing has moved yet
-        raise InputError(f"{path}: cannot create the run file ({_os_reason(exc)}); nothing was run") from None
     controller = Controller(p, cfg)
     supervisor = Supervisor(EffectiveSafety.of(rig, p), p.command_hz, devices.max_tick_late_s)
     contact = _ContactWatch(cfg.geometry.max_clearance_deg, cfg.link_encoder.resolution_deg)
@@ -229,7 +227,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
             status, reason = "failed", f"device fault: {exc}"
             writer.event(t, "error", reason)
         except OSError as exc:  # the recorder: the disk filled, or the file's medium went away
-            status, reason = "failed", f"recorder fault: cannot write the run file ({_os_reason(exc)})"
+            status, reason = "failed", f"recorder fault: cannot write the run file ({os_error_reason(exc)})"
             recorder_fault = True
         except Exception as exc:
             status, reason = "failed", f"internal error: {exc.__class__.__name__}: {exc}"
@@ -245,7 +243,7 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
                 writer.close(status, reason, extra)
             except OSError as exc:
                 if not recorder_fault:
-                    status, reason = "failed", f"recorder fault: cannot close the run file ({_os_reason(exc)})"
+                    status, reason = "failed", f"recorder fault: cannot close the run file ({os_error_reason(exc)})"
                 recorder_fault = True
             devices.close()
     if recorder_fault:
@@ -254,11 +252,6 @@ def run_protocol(loaded: LoadedProtocol, rig: Rig, devices: RigDevices, path: Pa
     if status == "aborted" and reason.startswith(("interrupted", "terminated")):
         raise Interrupted(f"{reason}; run saved to {path} (status aborted)")
     return result
-
-
-def _os_reason(exc: OSError) -> str:
-    """'No space left on device', not h5py's paragraph around it."""
-    return os.strerror(exc.errno) if exc.errno else str(exc)
 
 
 def _safe_stop(devices: RigDevices, hold_deg: float, writer: RunWriter, t: float) -> None:

@@ -69,8 +69,9 @@ class RecorderError(OSError):
     """The run file could not be written (a full disk, a file-size limit, a vanished medium)."""
 
 
-def _h5_reason(exc: BaseException) -> str:
-    """The operating system's reason inside an HDF5 error, e.g. 'No space left on device'."""
+def os_error_reason(exc: BaseException) -> str:
+    """The operating system's reason for a failed file operation, e.g. 'No space left on device',
+    also when it sits inside h5py's paragraph around it."""
     import re
 
     found = re.search(r"error message = '([^']+)'", str(exc))
@@ -202,7 +203,7 @@ class RunWriter:
         try:
             self._write_buffered()
         except (OSError, RuntimeError) as exc:  # h5py raises either for a failed write
-            raise RecorderError(_h5_reason(exc)) from None
+            raise RecorderError(os_error_reason(exc)) from None
 
     def _write_buffered(self) -> None:
         n = len(self.rows)
