@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..errors import InputError
+from .analyze import OUTCOME_STYLE
 from ..storage import read_run, timing_stats
 
 console = Console(highlight=False)
@@ -126,8 +127,7 @@ def folder_listing(folder: Path) -> list[dict]:
     return rows
 
 
-ANALYSIS_STYLE = {"pass": "green", "fail": "bold red", "marginal": "yellow", "no limits": "", "stale": "yellow",
-                  "not analysed": "dim"}
+ANALYSIS_STYLE = {**OUTCOME_STYLE, "no limits": "", "stale": "yellow", "not analysed": "dim"}
 
 
 def _show_folder(folder: Path, as_json: bool) -> None:
