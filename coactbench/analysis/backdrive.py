@@ -128,9 +128,11 @@ def backdrive_analysis(
         warnings.append("the free-space segments are shorter than the smoothing window: statistics of the raw force")
     count_m = math.radians(resolution_deg) * link_radius_m if resolution_deg is not None else None
     if regression_window_s is None:
-        regression_window_s = _regression_window_s(t, link, link_radius_m, clear, count_m, smoothing_window_s, polyorder)
-    if _window_samples(regression_window_s, dt, polyorder) != window:
+        v, a, window = _regression_kinematics(t, link, link_radius_m, clear, count_m, smoothing_window_s, polyorder,
+                                              (v, a, window))
+    elif _window_samples(regression_window_s, dt, polyorder) != window:
         v, a, window = tip_kinematics(t, link, link_radius_m, smoothing_window_s=regression_window_s, polyorder=polyorder)
+    if window != stats_window:
         force_fit = signal.savgol_filter(force, window, polyorder, mode="interp")
         regression_clear = _clear_of_edges(mask, window)
         clear = regression_clear if np.count_nonzero(regression_clear) >= window else mask
@@ -214,21 +216,23 @@ def _clear_of_edges(mask: np.ndarray, window: int) -> np.ndarray:
     return mask & ~outside
 
 
-def _regression_window_s(t: np.ndarray, link_deg: np.ndarray, link_radius_m: float, use: np.ndarray,
-                         count_m: float | None, base_s: float, polyorder: int) -> float:
-    """The shortest window (1, 2, 4, 8 × base_s) in which a's quantisation noise is < 15 % of its std."""
+def _regression_kinematics(t: np.ndarray, link_deg: np.ndarray, link_radius_m: float, use: np.ndarray,
+                           count_m: float | None, base_s: float, polyorder: int,
+                           base: tuple[np.ndarray, np.ndarray, int]) -> tuple[np.ndarray, np.ndarray, int]:
+    """v, a and window of the shortest window (1, 2, 4, 8 × base_s) in which a's quantisation noise is
+    < 15 % of its std; `base` is tip_kinematics at base_s, already computed."""
     if count_m is None or not np.any(use):
-        return base_s
+        return base
     dt = float(np.median(np.diff(t)))
-    chosen_s = base_s
+    chosen = base
     for factor in (1, 2, 4, 8):
-        window = _window_samples(base_s * factor, dt, polyorder)
-        if window >= t.size:
-            break  # the record is too short for this window: keep the last that fits
-        chosen_s = window * dt
-        _, a, _ = tip_kinematics(t, link_deg, link_radius_m, smoothing_window_s=chosen_s, polyorder=polyorder)
+        if factor > 1:
+            if _window_samples(base_s * factor, dt, polyorder) >= t.size:
+                break  # the record is too short for this window: keep the last that fits
+            chosen = tip_kinematics(t, link_deg, link_radius_m, smoothing_window_s=base_s * factor, polyorder=polyorder)
+        _, a, window = chosen
         kernel = signal.savgol_coeffs(window, polyorder, deriv=2, delta=dt)
         noise = 2.0 * count_m / math.sqrt(12.0) * float(np.linalg.norm(kernel))
         if noise <= 0.15 * float(np.std(a[use])):
             break
-    return chosen_s
+    return chosen
