@@ -9,16 +9,10 @@ import importlib
 
 import typer
 
-# module name under coactbench.commands; a module missing here is simply not registered yet
+# module names under coactbench.commands (cli registers them once per process)
 MODULES = ("run", "show", "protocol", "analyze", "report", "model", "importer", "sim", "rig")
 
 
 def register_all(app: typer.Typer) -> None:
     for name in MODULES:
-        try:
-            module = importlib.import_module(f"{__name__}.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__name__}.{name}":
-                continue
-            raise
-        module.register(app)
+        importlib.import_module(f"{__name__}.{name}").register(app)

@@ -48,9 +48,7 @@ _COMMON_KEYS = {"kind", "name", "description", "command_hz", "sample_hz", "settl
 
 
 def register(app: typer.Typer) -> None:
-    # idempotent: cli.main() registers the commands on every call (tests call it many times)
-    if not any(group.typer_instance is protocol_app for group in app.registered_groups):
-        app.add_typer(protocol_app, name="protocol")
+    app.add_typer(protocol_app, name="protocol")
 
 
 # --- validate ------------------------------------------------------------------------------

@@ -19,8 +19,7 @@ out = Console(highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
-    if not any(group.typer_instance is rig_app for group in app.registered_groups):
-        app.add_typer(rig_app, name="rig")
+    app.add_typer(rig_app, name="rig")
 
 
 @rig_app.command("check")

@@ -21,8 +21,7 @@ out = Console(highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
-    if not any(group.typer_instance is sim_app for group in app.registered_groups):
-        app.add_typer(sim_app, name="sim")
+    app.add_typer(sim_app, name="sim")
 
 
 @sim_app.command("serve")
