@@ -406,6 +406,14 @@ def write_json_atomic(path: Path, data: Any) -> None:
     write_text_atomic(path, json.dumps(data, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
 
+def run_files_in(folder: Path, *, give: str = "run files") -> list[Path]:
+    """The run files (*.h5) of a folder, sorted by name (that is, by start time); a missing folder is an InputError."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: no such folder; give {give}, or run `coactbench run` first")
+    return sorted(folder.glob("*.h5"))
+
+
 def analysis_path(run_path: Path | str) -> Path:
     run_path = Path(run_path)
     return run_path.with_name(run_path.name.removesuffix(".h5") + ".analysis.json")

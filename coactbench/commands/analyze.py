@@ -12,7 +12,7 @@ from rich.table import Table
 
 from ..analyze import analysis_document, analysis_is_current, analyze_run
 from ..errors import InputError, LimitFailed
-from ..storage import analysis_path, read_run, write_json_atomic
+from ..storage import analysis_path, read_run, run_files_in, write_json_atomic
 
 console = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -24,9 +24,7 @@ def register(app: typer.Typer) -> None:
 
 
 def _pending_runs(folder: Path) -> list[Path]:
-    if not folder.is_dir():
-        raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
-    return [p for p in sorted(folder.glob("*.h5")) if not analysis_is_current(read_run(p, with_truth=False))]
+    return [p for p in run_files_in(folder) if not analysis_is_current(read_run(p, with_truth=False))]
 
 
 def analyze(

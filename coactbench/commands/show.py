@@ -32,11 +32,9 @@ def show(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
 ) -> None:
     """Show a run file's metadata, status and reason, channels, events and timing; or list a folder's runs."""
-    if run_file.is_dir():
+    if run_file.is_dir() or run_file == Path("runs"):  # the default: a missing runs/ says so
         _show_folder(run_file, as_json)
         return
-    if not run_file.exists() and run_file == Path("runs"):
-        raise InputError("runs: no such folder; give a run file, or run `coactbench run` first")
     run = read_run(run_file)
     s = run.samples
     duration = float(s["t"][-1] - s["t"][0] + 1.0 / float(run.attrs.get("sample_hz", 1000))) if run.n else 0.0
@@ -105,10 +103,10 @@ def folder_listing(folder: Path) -> list[dict]:
     "stale" when the analysis file was made from other samples, or "not analysed".
     """
     from ..analyze import current_analysis, overall_outcome
-    from ..storage import analysis_path
+    from ..storage import analysis_path, run_files_in
 
     rows = []
-    for path in sorted(folder.glob("*.h5")):
+    for path in run_files_in(folder, give="a run file"):
         try:
             run = read_run(path, with_truth=False)
         except InputError as exc:

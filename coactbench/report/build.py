@@ -27,7 +27,7 @@ from markupsafe import Markup
 from .. import __version__
 from ..analyze import analysis_is_current, overall_outcome, read_analysis_file
 from ..errors import InputError
-from ..storage import RunData, analysis_path, read_run, timing_stats, write_text_atomic
+from ..storage import RunData, analysis_path, read_run, run_files_in, timing_stats, write_text_atomic
 from .figures import FigureContext, FigureSvg, figures_for
 from .paper import PAPER_TF, paper_value
 
@@ -83,10 +83,8 @@ def load_report_run(run_path: Path | str) -> ReportRun:
 
 def analysed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
     """The runs in folder with a current analysis, and those without (missing, stale or unreadable)."""
-    if not folder.is_dir():
-        raise InputError(f"{folder}: no such folder; give run files, or run `coactbench run` first")
     good, other = [], []
-    for path in sorted(folder.glob("*.h5")):
+    for path in run_files_in(folder):
         try:
             current = analysis_is_current(read_run(path, with_truth=False))
         except InputError:  # an unreadable run file
