@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -147,7 +146,9 @@ class RigConfig(_Strict):
     @property
     def tip_resolution_mm(self) -> float:
         """One link-encoder count as arc length at the force sensor, in mm."""
-        return math.radians(self.link_encoder.resolution_deg) * self.geometry.link_radius_m * 1000.0
+        from .analysis.stiffness import tip_resolution_mm
+
+        return tip_resolution_mm(self.link_encoder.resolution_deg, self.geometry.link_radius_m)
 
     @property
     def link_inertia_kg_m2(self) -> float:
