@@ -117,6 +117,25 @@ class Mls(Kind):
         _structured("parameters", "every model parameter with its 95 % interval"),
         _structured("parameter_correlation", "the parameters' correlation matrix"),
         _structured("frequency_response", "the non-parametric (Welch H1) frequency response and coherence"),
+        ResultSpec(
+            "residual_test",
+            "",
+            "the residual tests on the validation part (MATLAB's resid, decision 0011): the worst lag's "
+            "|correlation| over its bound for 99 % confidence as a whole; at most 1 passes (limit it with max: 1)",
+        ),
+        ResultSpec(
+            "residual_autocorrelation_worst", "", "the largest |normalised autocorrelation| of the residual, lags 1..25"
+        ),
+        ResultSpec(
+            "residual_cross_correlation_worst",
+            "",
+            "the largest |normalised cross-correlation| of the input and the residual, lags -25..25",
+        ),
+        _structured("residual_worst_lag", "the residual tests' worst lag: correlation, lag, value, bound, verdict"),
+        _structured("residual_autocorrelation", "the residual's autocorrelation per lag, with its bounds"),
+        _structured("residual_cross_correlation", "the input-residual cross-correlation per lag, with its bounds"),
+        _structured("selected_structure", "poles/zeros of the candidate with the smallest BIC (e.g. 2/1)"),
+        _structured("candidate_structures", "the candidate structures' validation fit, AIC and BIC"),
     )
 
     def physics(self, model: MlsProtocol, rig, at):
@@ -245,7 +264,9 @@ class Mls(Kind):
                 f"Eq. 1: 1/(3*shift period) = {band_hz:.1f} Hz does not exceed the identified cut-off "
                 f"{est.cutoff_hz:.1f} Hz; the MLS excites the top of the band weakly"
             )
-        return Analyzed(results, tuple(est.warnings), tuple(notes))
+        checked = model_validation(u, y, ts, est, model)
+        results.update(checked.results)
+        return Analyzed(results, (*est.warnings, *checked.warnings), (*notes, *checked.notes))
 
     def identified_model(self, runs_results):
         """The mean T(s) of the repeats: mean coefficients (den monic), the numerator scaled so that
@@ -304,6 +325,9 @@ class Mls(Kind):
             names = [str(n) for n in corr["names"]]
             matrix = tuple((names[i], *(f"{float(c):+.3f}" for c in row)) for i, row in enumerate(corr["matrix"]))
             tables.append(Table("Parameter correlation", ("", *names), matrix, collapsed=True))
+        candidates = _candidate_table(value("candidate_structures"), value("selected_structure"))
+        if candidates is not None:
+            tables.append(candidates)
         return tables
 
     def figures(self, ctx, prefix):
@@ -320,6 +344,9 @@ class Mls(Kind):
             bode = _bode_figure(ctx, prefix)
             if bode is not None:
                 out.append(bode)
+            residuals = _residual_figure(ctx, prefix)
+            if residuals is not None:
+                out.append(residuals)
         return out
 
 
@@ -346,6 +373,170 @@ def _nonparametric(u: np.ndarray, y: np.ndarray, ts: float, model: MlsProtocol) 
         "phase_deg": fr.phase_deg[keep],
         "coherence": fr.coherence[keep],
     }
+
+
+# ---- model validation (decision 0011) --------------------------------------------------------
+
+RESIDUAL_MAX_LAG = 25
+RESIDUAL_CONFIDENCE = 0.99
+
+
+def model_validation(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsProtocol) -> Analyzed:
+    """The residual tests of the identified model on the validation part, and the candidate structures."""
+    results, warnings, notes = _residual_results(u, y, est, model)
+    selection, selection_notes = _structure_results(u, y, ts, est, model)
+    results.update(selection)
+    return Analyzed(results, tuple(warnings), (*notes, *selection_notes))
+
+
+def _curve(c) -> dict[str, Any]:
+    worst = int(np.argmax(np.abs(c.values)))
+    return {
+        "lag": c.lags,
+        "value": c.values,
+        "bound_per_lag": c.bound_per_lag,
+        "bound_whole_test": c.bound_whole_test,
+        "worst": {"lag": int(c.lags[worst]), "value": float(c.values[worst])},
+    }
+
+
+def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
+    from ..analysis.validation import residual_test
+
+    n_est = est.n_estimation
+    # the residual as estimate_tf scores it: the model simulated from rest over the whole record
+    e = (y - est.offset_deg - est.simulate(u - est.offset_deg))[n_est:]
+    names = (
+        "residual_test",
+        "residual_autocorrelation_worst",
+        "residual_cross_correlation_worst",
+        "residual_worst_lag",
+        "residual_autocorrelation",
+        "residual_cross_correlation",
+    )
+    if e.size < 4 * RESIDUAL_MAX_LAG:
+        why = f"the validation part has {e.size} samples, too few for the residual tests (lags up to 25)"
+        return {name: Result(None, "") for name in names}, [], [why]
+    rt = residual_test(u[n_est:], e, RESIDUAL_MAX_LAG, RESIDUAL_CONFIDENCE)
+    worst = rt.worst
+    results = {
+        "residual_test": Result(rt.statistic, ""),
+        "residual_autocorrelation_worst": Result(abs(rt.worst_autocorrelation.value), ""),
+        "residual_cross_correlation_worst": Result(abs(rt.worst_cross_correlation.value), ""),
+        "residual_worst_lag": Result(
+            {
+                "correlation": worst.correlation,
+                "lag": worst.lag,
+                "value": worst.value,
+                "bound": worst.bound,
+                "passed": rt.passed,
+                "confidence": rt.confidence,
+                "samples": rt.n_samples,
+                "lags_tested": 3 * rt.max_lag + 1,
+            },
+            "",
+        ),
+        "residual_autocorrelation": Result(_curve(rt.autocorrelation), ""),
+        "residual_cross_correlation": Result(_curve(rt.cross_correlation), ""),
+    }
+    structure = f"{model.model.poles}/{model.model.zeros}"
+    lags = f"{3 * rt.max_lag + 1} lags, {rt.n_samples} validation samples"
+    if rt.passed:
+        note = f"the residual tests pass at 99 % as a whole ({lags}); the worst lag is the {worst.describe()}"
+        return results, [], [note]
+    failing = [w for w in (rt.worst_autocorrelation, rt.worst_cross_correlation) if w.ratio > 1.0]
+    verdict = (
+        f"the residual tests fail at 99 % as a whole ({lags}): "
+        + "; ".join(f"{w.describe()} ({w.ratio:.2f} times the bound)" for w in failing)
+        + f". The linear model {structure} is not adequate for these data, and the parameters' 95 % "
+        "intervals assume white residuals: they are likely too narrow (nothing here widens them)"
+    )
+    return results, [verdict], []
+
+
+def _structure_results(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsProtocol):
+    from ..analysis.validation import CANDIDATE_STRUCTURES, compare_structures
+
+    own = (model.model.poles, model.model.zeros)
+    structures = CANDIDATE_STRUCTURES + (() if own in CANDIDATE_STRUCTURES else (own,))
+    selection = compare_structures(
+        u,
+        y,
+        ts,
+        delay_s=est.delay_s,
+        delay_estimated=not est.delay_fixed,
+        estimation_fraction=model.estimation_fraction,
+        structures=structures,
+    )
+    chosen = selection.selected
+    rows = [
+        {
+            "structure": c.structure,
+            "poles": c.n_poles,
+            "zeros": c.n_zeros,
+            "parameters": c.n_parameters,
+            "fit_percent": c.fit_percent,
+            "aic": c.aic,
+            "bic": c.bic,
+            "residual_sd_deg": c.residual_sd_deg,
+            "selected": chosen is not None and c.structure == chosen.structure,
+            "protocol_model": (c.n_poles, c.n_zeros) == own,
+            "failure": c.failure,
+        }
+        for c in selection.candidates
+    ]
+    results = {
+        "selected_structure": Result(None if chosen is None else chosen.structure, ""),
+        "candidate_structures": Result({"delay_s": selection.delay_s, "rows": rows}, ""),
+    }
+    notes = []
+    if chosen is None:
+        notes.append("no candidate structure could be fitted, so none is selected")
+    elif chosen.structure != f"{own[0]}/{own[1]}":
+        notes.append(
+            f"BIC selects {chosen.structure} poles/zeros among {', '.join(c.structure for c in selection.candidates)} "
+            f"(at the model's delay {selection.delay_s * 1e3:.2f} ms); the protocol's model {own[0]}/{own[1]} is "
+            "the one reported and used"
+        )
+    return results, notes
+
+
+def _candidate_table(candidates: Any, selected: Any):
+    """The candidate structures as a report table (None when the analysis has none)."""
+    from ..formatting import fmt_number
+    from ..report.plotting import Table
+
+    if not isinstance(candidates, dict) or not isinstance(candidates.get("rows"), list):
+        return None
+    rows = [r for r in candidates["rows"] if isinstance(r, dict)]
+    bics = [float(r["bic"]) for r in rows if isinstance(r.get("bic"), (int, float))]
+    best = min(bics) if bics else None
+
+    def remark(r: dict[str, Any]) -> str:
+        marks = ["selected (smallest BIC)"] if r.get("selected") else []
+        marks += ["the protocol's model"] if r.get("protocol_model") else []
+        marks += [f"failed: {r['failure']}"] if r.get("failure") else []
+        return "; ".join(marks)
+
+    body = tuple(
+        (
+            str(r.get("structure", "")),
+            fmt_number(r.get("parameters")),
+            fmt_number(r.get("fit_percent"), 5),
+            fmt_number(r.get("aic"), 6),
+            fmt_number(r.get("bic"), 6),
+            fmt_number(None if best is None or r.get("bic") is None else float(r["bic"]) - best, 3),
+            fmt_number(r.get("residual_sd_deg"), 3),
+            remark(r),
+        )
+        for r in rows
+    )
+    delay = candidates.get("delay_s")
+    title = f"Candidate structures (poles/zeros; BIC selects {selected or 'none'})"
+    if isinstance(delay, (int, float)):
+        title += f", each at the model's delay {delay * 1e3:.2f} ms, fitted on the estimation part"
+    columns = ("structure", "parameters d", "validation fit %", "AIC", "BIC", "ΔBIC", "residual sd (deg)", "")
+    return Table(title, columns, body)
 
 
 # ---- figures (Fig. 4, 5) ---------------------------------------------------------------------
@@ -530,6 +721,64 @@ def _bode_figure(ctx, prefix: str):
         f"{prefix}-bode",
         "Fig. 5: the identified T(s) (with its delay) over the measured frequency response; trust the "
         "measurement where the coherence is near 1. The red line marks the −3 dB cut-off.",
+    )
+
+
+def _residual_stems(ax, curve: dict[str, Any], colour: str, label: str) -> bool:
+    from ..report.plotting import C_LIMIT
+
+    lags = np.asarray(curve.get("lag") or [], dtype=float)
+    values = np.asarray(curve.get("value") or [], dtype=float)
+    per_lag, whole = curve.get("bound_per_lag"), curve.get("bound_whole_test")
+    if lags.size == 0 or lags.size != values.size or not isinstance(whole, (int, float)):
+        return False
+    if isinstance(per_lag, (int, float)):
+        ax.axhspan(-per_lag, per_lag, color="#9a9a9a", alpha=0.25, lw=0, label="99 % per lag (resid)")
+    ax.axhline(whole, color=C_LIMIT, lw=0.9, ls="--", label="99 % as a whole (the test)")
+    ax.axhline(-whole, color=C_LIMIT, lw=0.9, ls="--")
+    outside = np.abs(values) > whole
+    ax.vlines(lags, 0.0, values, color=colour, lw=1.0)
+    ax.plot(lags[~outside], values[~outside], ls="none", marker="o", ms=3, color=colour, label=label)
+    if np.any(outside):
+        ax.plot(
+            lags[outside], values[outside], ls="none", marker="o", ms=4, color=C_LIMIT, label="outside the test's bound"
+        )
+    ax.axhline(0.0, color="#333333", lw=0.6)
+    reach = max(1.25 * whole, 1.1 * float(np.max(np.abs(values))))
+    ax.set_ylim(-reach, reach)
+    return True
+
+
+def _residual_figure(ctx, prefix: str):
+    from ..report.plotting import C_OUT, finish, new_figure
+
+    auto, cross = ctx.value("residual_autocorrelation"), ctx.value("residual_cross_correlation")
+    if not isinstance(auto, dict) or not isinstance(cross, dict):
+        return None
+    worst = ctx.value("residual_worst_lag")
+    fig = new_figure(4.6)
+    ax_a, ax_c = fig.subplots(2, 1)
+    if not (_residual_stems(ax_a, auto, C_OUT, "correlation") and _residual_stems(ax_c, cross, C_OUT, "correlation")):
+        return None
+    # one legend for both panels, below them, where no stem can be hidden by it
+    labelled: dict[str, Any] = {}
+    for ax in (ax_a, ax_c):
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            labelled.setdefault(label, handle)
+    fig.legend(list(labelled.values()), list(labelled), loc="outside lower center", ncols=len(labelled))
+    ax_a.set_ylabel("autocorrelation")
+    ax_c.set_ylabel("cross-correlation")
+    ax_c.set_xlabel("lag (samples); a positive lag is a residual after the input")
+    title = "Residual tests on the validation part"
+    if isinstance(worst, dict) and "passed" in worst:
+        title += ": " + ("pass" if worst["passed"] else "fail") + " at 99 % as a whole"
+    ax_a.set_title(title)
+    return finish(
+        fig,
+        f"{prefix}-residuals",
+        "MATLAB resid's residual tests: the normalised autocorrelation of the residual e = y − ŷ (top) and its "
+        "cross-correlation with the input (bottom). Grey: resid's per-lag 99 % band ±2.576/√N; dashed red: "
+        "the Bonferroni bound that makes the 76 lags one test at 99 % (decision 0011).",
     )
 
 

@@ -1,0 +1,266 @@
+"""Validation of an identified model (MATLAB's `resid`, and the choice of its structure).
+
+Residual tests: on held-out data the residual e = y − ŷ of an adequate model is white and
+independent of the input. This module computes the normalised residual autocorrelation for
+lags 1..M and the input–residual cross-correlation for lags −M..M, as `resid` does, with its
+per-lag 99 % bound ±2.576/√N; the *verdict*, though, is one test at 99 % confidence as a
+whole: each of the 3M + 1 correlations is held against the Bonferroni bound
+±z(1 − α/(2(3M + 1)))/√N (decision 0011). 76 lags each against its own 99 % bound would fail
+a white residual about half the time (0.99⁷⁶ ≈ 0.47).
+
+Under H0 (e white, independent of u) every normalised correlation has variance at most 1/N,
+whatever the colour of the input: Var(Σₜ u(t)e(t+k)) = σ²Σₜu(t)². The input's colour (the
+MLS is held for many samples) only correlates neighbouring lags with one another, which the
+Bonferroni bound allows for without modelling it (it is then conservative).
+
+Structure selection: candidate numbers of poles and zeros are fitted by `sysid.estimate_tf`
+on the same estimation part and compared by validation fit, AIC and BIC (output error with
+Gaussian residuals: AIC = N·ln σ̂² + 2d, BIC = N·ln σ̂² + d·ln N, σ̂² the mean squared
+residual on the estimation part, d the parameters with the delay); the smallest BIC wins.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from statistics import NormalDist
+
+import numpy as np
+
+from .sysid import estimate_tf
+
+__all__ = [
+    "CANDIDATE_STRUCTURES",
+    "Candidate",
+    "ResidualCorrelation",
+    "ResidualTest",
+    "StructureSelection",
+    "WorstLag",
+    "autocorrelation",
+    "compare_structures",
+    "cross_correlation",
+    "information_criteria",
+    "residual_test",
+    "whole_test_z",
+]
+
+# (poles, zeros): the structures compared with the protocol's model
+CANDIDATE_STRUCTURES: tuple[tuple[int, int], ...] = ((1, 0), (2, 0), (2, 1), (3, 1), (3, 2))
+
+AUTOCORRELATION = "autocorrelation"
+CROSS_CORRELATION = "cross-correlation"
+
+
+# ----------------------------------------------------------------------------- correlations
+
+
+def autocorrelation(e: np.ndarray, max_lag: int) -> np.ndarray:
+    """r_e(k) = Σₜ e(t)e(t+k) / Σₜ e(t)², k = 1..max_lag, of the demeaned e (the biased estimate `resid` uses)."""
+    e = np.asarray(e, dtype=float) - np.mean(e)
+    energy = float(np.dot(e, e))
+    if energy == 0.0:
+        return np.zeros(max_lag)
+    return np.array([np.dot(e[: e.size - k], e[k:]) / energy for k in range(1, max_lag + 1)])
+
+
+def cross_correlation(u: np.ndarray, e: np.ndarray, max_lag: int) -> np.ndarray:
+    """r_ue(k) = Σₜ u(t)e(t+k) / √(Σu²·Σe²), k = −max_lag..max_lag, both demeaned.
+
+    A positive lag is a residual k samples *after* the input (dynamics the model misses); a
+    negative one a residual before it (feedback, or a delay too long).
+    """
+    u = np.asarray(u, dtype=float) - np.mean(u)
+    e = np.asarray(e, dtype=float) - np.mean(e)
+    scale = math.sqrt(float(np.dot(u, u)) * float(np.dot(e, e)))
+    if scale == 0.0:
+        return np.zeros(2 * max_lag + 1)
+    n = e.size
+    values = [
+        (np.dot(u[: n - k], e[k:]) if k >= 0 else np.dot(u[-k:], e[: n + k])) / scale
+        for k in range(-max_lag, max_lag + 1)
+    ]
+    return np.array(values)
+
+
+def whole_test_z(n_lags: int, confidence: float) -> float:
+    """The Bonferroni quantile: n_lags two-sided tests at (1 − confidence)/n_lags each, together at `confidence`."""
+    return NormalDist().inv_cdf(1.0 - (1.0 - confidence) / (2.0 * n_lags))
+
+
+# ----------------------------------------------------------------------------- the test
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualCorrelation:
+    """One correlation curve: lags (samples), values, `resid`'s per-lag bound and the whole test's bound."""
+
+    name: str
+    lags: np.ndarray
+    values: np.ndarray
+    bound_per_lag: float
+    bound_whole_test: float
+
+
+@dataclass(frozen=True)
+class WorstLag:
+    """The lag furthest outside (or nearest to) the whole test's bound; ratio = |value|/bound."""
+
+    correlation: str
+    lag: int
+    value: float
+    bound: float
+
+    @property
+    def ratio(self) -> float:
+        return abs(self.value) / self.bound
+
+    def describe(self) -> str:
+        return f"{self.correlation} at lag {self.lag:+d}: {self.value:+.4f} against the bound ±{self.bound:.4f}"
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualTest:
+    """Whiteness and independence of a residual at `confidence` as a whole.
+
+    statistic is the worst lag's |value|/bound over both curves: the test passes when it is
+    at most 1.
+    """
+
+    n_samples: int
+    max_lag: int
+    confidence: float
+    per_lag_z: float
+    whole_test_z: float
+    autocorrelation: ResidualCorrelation
+    cross_correlation: ResidualCorrelation
+    worst_autocorrelation: WorstLag
+    worst_cross_correlation: WorstLag
+
+    @property
+    def worst(self) -> WorstLag:
+        return max((self.worst_autocorrelation, self.worst_cross_correlation), key=lambda w: w.ratio)
+
+    @property
+    def statistic(self) -> float:
+        return self.worst.ratio
+
+    @property
+    def passed(self) -> bool:
+        return self.statistic <= 1.0
+
+
+def _worst(curve: ResidualCorrelation) -> WorstLag:
+    i = int(np.argmax(np.abs(curve.values)))
+    return WorstLag(curve.name, int(curve.lags[i]), float(curve.values[i]), curve.bound_whole_test)
+
+
+def residual_test(u: np.ndarray, e: np.ndarray, max_lag: int = 25, confidence: float = 0.99) -> ResidualTest:
+    """`resid`'s correlations of the residual e (validation part) and the input u over the same samples."""
+    u = np.asarray(u, dtype=float)
+    e = np.asarray(e, dtype=float)
+    if u.shape != e.shape or u.ndim != 1:
+        raise ValueError("u and e must be 1-D arrays of the same length")
+    if max_lag < 1 or e.size < 4 * max_lag:
+        raise ValueError(f"{e.size} samples are too few for lags up to {max_lag}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    n = e.size
+    per_lag_z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
+    z = whole_test_z(3 * max_lag + 1, confidence)
+    auto = ResidualCorrelation(
+        AUTOCORRELATION, np.arange(1, max_lag + 1), autocorrelation(e, max_lag), per_lag_z / n**0.5, z / n**0.5
+    )
+    cross = ResidualCorrelation(
+        CROSS_CORRELATION,
+        np.arange(-max_lag, max_lag + 1),
+        cross_correlation(u, e, max_lag),
+        per_lag_z / n**0.5,
+        z / n**0.5,
+    )
+    return ResidualTest(n, max_lag, confidence, per_lag_z, z, auto, cross, _worst(auto), _worst(cross))
+
+
+# ----------------------------------------------------------------------------- structures
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One structure fitted on the estimation part; failure says why it has no numbers."""
+
+    n_poles: int
+    n_zeros: int
+    n_parameters: int
+    fit_percent: float | None = None
+    aic: float | None = None
+    bic: float | None = None
+    residual_sd_deg: float | None = None
+    num: tuple[float, ...] = ()
+    den: tuple[float, ...] = ()
+    failure: str | None = None
+
+    @property
+    def structure(self) -> str:
+        return f"{self.n_poles}/{self.n_zeros}"
+
+
+@dataclass(frozen=True)
+class StructureSelection:
+    """The candidates in the order given, and the one with the smallest BIC (None if all failed)."""
+
+    candidates: tuple[Candidate, ...]
+    delay_s: float
+    n_estimation: int
+
+    @property
+    def selected(self) -> Candidate | None:
+        fitted = [c for c in self.candidates if c.bic is not None]
+        return min(fitted, key=lambda c: c.bic or 0.0) if fitted else None
+
+
+def information_criteria(sse: float, n: int, n_parameters: int) -> tuple[float, float]:
+    """(AIC, BIC) of an output-error fit with Gaussian residuals: N·ln(SSE/N) + 2d, N·ln(SSE/N) + d·ln N."""
+    log_sigma2 = math.log(max(sse / n, np.finfo(float).tiny))
+    return n * log_sigma2 + 2 * n_parameters, n * log_sigma2 + n_parameters * math.log(n)
+
+
+def _candidate(
+    u: np.ndarray, y: np.ndarray, ts: float, structure: tuple[int, int], fraction: float, delay_s: float, counted: int
+) -> Candidate:
+    n_poles, n_zeros = structure
+    d = n_poles + n_zeros + 1 + counted
+    try:
+        with np.errstate(all="ignore"):
+            est = estimate_tf(u, y, ts, n_poles=n_poles, n_zeros=n_zeros, estimation_fraction=fraction, delay_s=delay_s)
+            y_model = est.simulate(u - est.offset_deg)
+    except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:  # a fit that does not converge
+        return Candidate(n_poles, n_zeros, d, failure=f"no fit: {exc}")
+    if not np.all(np.real(np.roots(est.den)) < 0):
+        return Candidate(n_poles, n_zeros, d, failure="the fitted model is not stable")
+    r = (y - est.offset_deg - y_model)[: est.n_estimation]
+    sse = float(np.dot(r, r))
+    if not (math.isfinite(sse) and math.isfinite(est.fit_percent)):
+        return Candidate(n_poles, n_zeros, d, failure="the simulated output is not finite")
+    aic, bic = information_criteria(sse, est.n_estimation, d)
+    return Candidate(
+        n_poles, n_zeros, d, est.fit_percent, aic, bic, math.sqrt(sse / est.n_estimation), est.num, est.den
+    )
+
+
+def compare_structures(
+    u: np.ndarray,
+    y: np.ndarray,
+    sample_period_s: float,
+    *,
+    delay_s: float,
+    delay_estimated: bool = True,
+    estimation_fraction: float = 0.5,
+    structures: tuple[tuple[int, int], ...] = CANDIDATE_STRUCTURES,
+) -> StructureSelection:
+    """Fit each (poles, zeros) at the fixed delay_s (the main model's: a delay search per
+    candidate would cost seconds) and score it; a delay estimated from these data counts as a
+    parameter of every candidate (delay_estimated), which does not change their ranking."""
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    counted = 1 if delay_estimated else 0
+    candidates = tuple(_candidate(u, y, sample_period_s, s, estimation_fraction, delay_s, counted) for s in structures)
+    return StructureSelection(candidates, delay_s, int(round(estimation_fraction * u.size)))
