@@ -119,6 +119,6 @@ def test_a_limit_on_an_unknown_result_names_the_kinds_results(ramp_kind, paper_r
 
 
 def test_builtin_kinds_come_first_and_cannot_be_unregistered():
-    assert kinds.names()[:5] == kinds.BUILTIN
+    assert kinds.names()[: len(kinds.BUILTIN)] == kinds.BUILTIN
     with pytest.raises(ValueError):
         kinds.unregister("step")
