@@ -547,17 +547,23 @@ def estimate_tf(
     estimation_fraction: float = 0.5,
     delay_max_s: float = 0.05,
     delay_s: float | None = None,
+    rest_deg: float | None = None,
 ) -> TfEstimate:
     """Estimate e^(-τs)·num/den from the held command u (deg) and the output y (deg).
 
     The first estimation_fraction of the record is fitted, the rest validates. The delay is
     searched over [0, delay_max_s] unless delay_s fixes it (e.g. from the step test).
+    rest_deg is where the output stood before the record (the reference removed from u and
+    y), by default y[0]; a mean over samples at rest is better: one noisy sample offsets every
+    output, and a model with a slow pole-zero pair then fits that offset (decision 0011).
     """
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
     _check_record(u, y, sample_period_s, estimation_fraction, n_poles, n_zeros)
+    if rest_deg is not None and not math.isfinite(rest_deg):
+        raise ValueError(f"rest_deg must be finite, got {rest_deg}")
     ts = sample_period_s
-    offset = float(y[0])
+    offset = float(y[0]) if rest_deg is None else float(rest_deg)
     u0 = u - offset
     y0 = y - offset
     n_est = int(round(estimation_fraction * u.size))

@@ -27,7 +27,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from .sysid import estimate_tf
+from .sysid import TfEstimate, estimate_tf
 
 __all__ = [
     "CANDIDATE_STRUCTURES",
@@ -41,6 +41,7 @@ __all__ = [
     "cross_correlation",
     "information_criteria",
     "residual_test",
+    "validation_residual",
     "whole_test_z",
 ]
 
@@ -88,6 +89,15 @@ def whole_test_z(n_lags: int, confidence: float) -> float:
 
 
 # ----------------------------------------------------------------------------- the test
+
+
+def validation_residual(u: np.ndarray, y: np.ndarray, model: TfEstimate) -> np.ndarray:
+    """e = y − ŷ on the validation part, ŷ the model simulated from rest over the whole record
+    (as estimate_tf scores it, so that the estimation part's end is no fresh start)."""
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    offset = model.offset_deg
+    return (y - offset - model.simulate(u - offset))[model.n_estimation :]
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,20 +233,38 @@ def information_criteria(sse: float, n: int, n_parameters: int) -> tuple[float, 
     return n * log_sigma2 + 2 * n_parameters, n * log_sigma2 + n_parameters * math.log(n)
 
 
-def _candidate(
-    u: np.ndarray, y: np.ndarray, ts: float, structure: tuple[int, int], fraction: float, delay_s: float, counted: int
-) -> Candidate:
+@dataclass(frozen=True)
+class _Setting:
+    """What every candidate shares: the record's sampling, split, delay and rest level."""
+
+    ts: float
+    fraction: float
+    delay_s: float
+    rest_deg: float | None
+    counted: int  # 1 when the delay was estimated from these data
+
+
+def _candidate(u: np.ndarray, y: np.ndarray, structure: tuple[int, int], at: _Setting) -> Candidate:
     n_poles, n_zeros = structure
-    d = n_poles + n_zeros + 1 + counted
+    d = n_poles + n_zeros + 1 + at.counted
     try:
         with np.errstate(all="ignore"):
-            est = estimate_tf(u, y, ts, n_poles=n_poles, n_zeros=n_zeros, estimation_fraction=fraction, delay_s=delay_s)
-            y_model = est.simulate(u - est.offset_deg)
+            est = estimate_tf(
+                u,
+                y,
+                at.ts,
+                n_poles=n_poles,
+                n_zeros=n_zeros,
+                estimation_fraction=at.fraction,
+                delay_s=at.delay_s,
+                rest_deg=at.rest_deg,
+            )
     except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:  # a fit that does not converge
         return Candidate(n_poles, n_zeros, d, failure=f"no fit: {exc}")
-    if not np.all(np.real(np.roots(est.den)) < 0):
+    if not np.all(np.real(np.roots(est.den)) < 0):  # before simulating: an unstable model overflows
         return Candidate(n_poles, n_zeros, d, failure="the fitted model is not stable")
-    r = (y - est.offset_deg - y_model)[: est.n_estimation]
+    with np.errstate(all="ignore"):
+        r = (y - est.offset_deg - est.simulate(u - est.offset_deg))[: est.n_estimation]
     sse = float(np.dot(r, r))
     if not (math.isfinite(sse) and math.isfinite(est.fit_percent)):
         return Candidate(n_poles, n_zeros, d, failure="the simulated output is not finite")
@@ -254,13 +282,15 @@ def compare_structures(
     delay_s: float,
     delay_estimated: bool = True,
     estimation_fraction: float = 0.5,
+    rest_deg: float | None = None,
     structures: tuple[tuple[int, int], ...] = CANDIDATE_STRUCTURES,
 ) -> StructureSelection:
     """Fit each (poles, zeros) at the fixed delay_s (the main model's: a delay search per
     candidate would cost seconds) and score it; a delay estimated from these data counts as a
-    parameter of every candidate (delay_estimated), which does not change their ranking."""
+    parameter of every candidate (delay_estimated), which does not change their ranking.
+    rest_deg is estimate_tf's: give the same reference as the main model's."""
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
-    counted = 1 if delay_estimated else 0
-    candidates = tuple(_candidate(u, y, sample_period_s, s, estimation_fraction, delay_s, counted) for s in structures)
+    setting = _Setting(sample_period_s, estimation_fraction, delay_s, rest_deg, 1 if delay_estimated else 0)
+    candidates = tuple(_candidate(u, y, s, setting) for s in structures)
     return StructureSelection(candidates, delay_s, int(round(estimation_fraction * u.size)))

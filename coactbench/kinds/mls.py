@@ -227,6 +227,7 @@ class Mls(Kind):
             n_zeros=model.model.zeros,
             estimation_fraction=model.estimation_fraction,
             delay_s=None if model.model.delay else 0.0,
+            rest_deg=rest_level_deg(s["constraint"], span),
         )
         ci = est.ci95
         results = {
@@ -361,6 +362,19 @@ def excitation_span(run) -> slice:
     return slice(int(idx[0]), int(idx[-1]) + 1)
 
 
+REST_SAMPLES = 100
+
+
+def rest_level_deg(constraint: np.ndarray, span: slice) -> float | None:
+    """Where the constraint stood before the excitation: the mean of the last REST_SAMPLES of the
+    settle (at least 10), or None (then estimate_tf takes the first sample). One sample is off by
+    its noise and quantisation, and that offset would bias the model (decision 0011)."""
+    start = span.start or 0
+    if start < 10:
+        return None
+    return float(np.mean(constraint[max(0, start - REST_SAMPLES) : start]))
+
+
 def _nonparametric(u: np.ndarray, y: np.ndarray, ts: float, model: MlsProtocol) -> dict[str, Any]:
     from ..analysis.sysid import frequency_response
 
@@ -401,11 +415,10 @@ def _curve(c) -> dict[str, Any]:
 
 
 def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
-    from ..analysis.validation import residual_test
+    from ..analysis.validation import residual_test, validation_residual
 
     n_est = est.n_estimation
-    # the residual as estimate_tf scores it: the model simulated from rest over the whole record
-    e = (y - est.offset_deg - est.simulate(u - est.offset_deg))[n_est:]
+    e = validation_residual(u, y, est)
     names = (
         "residual_test",
         "residual_autocorrelation_worst",
@@ -466,6 +479,7 @@ def _structure_results(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsP
         delay_s=est.delay_s,
         delay_estimated=not est.delay_fixed,
         estimation_fraction=model.estimation_fraction,
+        rest_deg=est.offset_deg,
         structures=structures,
     )
     chosen = selection.selected
@@ -571,7 +585,9 @@ def mls_model_output(ctx) -> tuple[slice, np.ndarray] | None:
     y = ctx.run.samples["constraint"][span]
     if u.size < 2:
         return None
-    offset = float(y[0])  # the record starts at rest: the reference is where the motor stood
+    # the record starts at rest: the reference is where the motor stood, as the analysis took it
+    rest = rest_level_deg(ctx.run.samples["constraint"], span)
+    offset = float(y[0]) if rest is None else rest
     y_model = (
         simulate_tf(model["num"], model["den"], float(model.get("delay_s") or 0.0), u - offset, ctx.sample_period_s)
         + offset
