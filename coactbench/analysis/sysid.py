@@ -548,11 +548,14 @@ def estimate_tf(
     delay_max_s: float = 0.05,
     delay_s: float | None = None,
     rest_deg: float | None = None,
+    delay_start_s: float | None = None,
 ) -> TfEstimate:
     """Estimate e^(-τs)·num/den from the held command u (deg) and the output y (deg).
 
     The first estimation_fraction of the record is fitted, the rest validates. The delay is
-    searched over [0, delay_max_s] unless delay_s fixes it (e.g. from the step test).
+    searched over [0, delay_max_s] unless delay_s fixes it (e.g. from the step test), or
+    delay_start_s skips the search: the fit starts there and refines the delay within the
+    same bounds (quick, when a nearby delay is known, as for the candidate structures).
     rest_deg is where the output stood before the record (the reference removed from u and
     y), by default y[0]; a mean over samples at rest is better: one noisy sample offsets every
     output, and a model with a slow pole-zero pair then fits that offset (decision 0011).
@@ -575,7 +578,9 @@ def estimate_tf(
         if n_est <= _SEARCH_SAMPLES
         else _Problem(u0[:_SEARCH_SAMPLES], y0[:_SEARCH_SAMPLES], ts, n_poles, n_zeros)
     )
-    profile = _delay_profile(search, delay_s, delay_max_s)
+    if delay_start_s is not None and not 0.0 <= delay_start_s <= delay_max_s:
+        raise ValueError(f"delay_start_s must be within [0, {delay_max_s:g}] s, got {delay_start_s}")
+    profile = _delay_profile(search, delay_start_s if delay_s is None else delay_s, delay_max_s)
     bounds = None if delay_s is not None else (0.0, delay_max_s)
     theta, delay, resid, jac = _refine_best(search, problem, profile, bounds)
     den, num = np.concatenate(([1.0], theta[:n_poles])), theta[n_poles:]

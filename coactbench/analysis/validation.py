@@ -16,7 +16,8 @@ Bonferroni bound allows for without modelling it (it is then conservative).
 Structure selection: candidate numbers of poles and zeros are fitted by `sysid.estimate_tf`
 on the same estimation part and compared by validation fit, AIC and BIC (output error with
 Gaussian residuals: AIC = N·ln σ̂² + 2d, BIC = N·ln σ̂² + d·ln N, σ̂² the mean squared
-residual on the estimation part, d the parameters with the delay); the smallest BIC wins.
+residual on the estimation part, d the parameters with the delay, which each candidate
+refines from the main model's); the smallest BIC wins.
 """
 
 from __future__ import annotations
@@ -204,6 +205,7 @@ class Candidate:
     aic: float | None = None
     bic: float | None = None
     residual_sd_deg: float | None = None
+    delay_s: float | None = None
     num: tuple[float, ...] = ()
     den: tuple[float, ...] = ()
     failure: str | None = None
@@ -239,9 +241,9 @@ class _Setting:
 
     ts: float
     fraction: float
-    delay_s: float
+    delay_s: float  # where each candidate's delay starts (counted), or the fixed delay
     rest_deg: float | None
-    counted: int  # 1 when the delay was estimated from these data
+    counted: int  # 1: each candidate estimates its delay (a parameter); 0: the delay is fixed
 
 
 def _candidate(u: np.ndarray, y: np.ndarray, structure: tuple[int, int], at: _Setting) -> Candidate:
@@ -256,7 +258,8 @@ def _candidate(u: np.ndarray, y: np.ndarray, structure: tuple[int, int], at: _Se
                 n_poles=n_poles,
                 n_zeros=n_zeros,
                 estimation_fraction=at.fraction,
-                delay_s=at.delay_s,
+                delay_s=None if at.counted else at.delay_s,
+                delay_start_s=at.delay_s if at.counted else None,
                 rest_deg=at.rest_deg,
             )
     except (ValueError, RuntimeError, np.linalg.LinAlgError) as exc:  # a fit that does not converge
@@ -269,9 +272,8 @@ def _candidate(u: np.ndarray, y: np.ndarray, structure: tuple[int, int], at: _Se
     if not (math.isfinite(sse) and math.isfinite(est.fit_percent)):
         return Candidate(n_poles, n_zeros, d, failure="the simulated output is not finite")
     aic, bic = information_criteria(sse, est.n_estimation, d)
-    return Candidate(
-        n_poles, n_zeros, d, est.fit_percent, aic, bic, math.sqrt(sse / est.n_estimation), est.num, est.den
-    )
+    sd = math.sqrt(sse / est.n_estimation)
+    return Candidate(n_poles, n_zeros, d, est.fit_percent, aic, bic, sd, est.delay_s, est.num, est.den)
 
 
 def compare_structures(
@@ -285,10 +287,13 @@ def compare_structures(
     rest_deg: float | None = None,
     structures: tuple[tuple[int, int], ...] = CANDIDATE_STRUCTURES,
 ) -> StructureSelection:
-    """Fit each (poles, zeros) at the fixed delay_s (the main model's: a delay search per
-    candidate would cost seconds) and score it; a delay estimated from these data counts as a
-    parameter of every candidate (delay_estimated), which does not change their ranking.
-    rest_deg is estimate_tf's: give the same reference as the main model's."""
+    """Fit each (poles, zeros) on the estimation part and score it.
+
+    With delay_estimated each candidate refines its own delay from delay_s (the main model's:
+    a fresh delay search per candidate would cost seconds, and a lower order wants another
+    delay, e.g. 2/0 about 5 ms where 2/1 has 7 ms) and the delay counts in d; otherwise the
+    delay is fixed at delay_s and not counted. rest_deg is estimate_tf's: give the main
+    model's reference."""
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
     setting = _Setting(sample_period_s, estimation_fraction, delay_s, rest_deg, 1 if delay_estimated else 0)

@@ -493,6 +493,7 @@ def _structure_results(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsP
             "aic": c.aic,
             "bic": c.bic,
             "residual_sd_deg": c.residual_sd_deg,
+            "delay_s": c.delay_s,
             "selected": chosen is not None and c.structure == chosen.structure,
             "protocol_model": (c.n_poles, c.n_zeros) == own,
             "failure": c.failure,
@@ -501,7 +502,9 @@ def _structure_results(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsP
     ]
     results = {
         "selected_structure": Result(None if chosen is None else chosen.structure, ""),
-        "candidate_structures": Result({"delay_s": selection.delay_s, "rows": rows}, ""),
+        "candidate_structures": Result(
+            {"delay_s": selection.delay_s, "delay_refined": not est.delay_fixed, "rows": rows}, ""
+        ),
     }
     notes = []
     if chosen is None:
@@ -509,8 +512,7 @@ def _structure_results(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsP
     elif chosen.structure != f"{own[0]}/{own[1]}":
         notes.append(
             f"BIC selects {chosen.structure} poles/zeros among {', '.join(c.structure for c in selection.candidates)} "
-            f"(at the model's delay {selection.delay_s * 1e3:.2f} ms); the protocol's model {own[0]}/{own[1]} is "
-            "the one reported and used"
+            f"(see the candidate table); the protocol's model {own[0]}/{own[1]} is the one reported and used"
         )
     return results, notes
 
@@ -541,15 +543,21 @@ def _candidate_table(candidates: Any, selected: Any):
             fmt_number(r.get("bic"), 6),
             fmt_number(None if best is None or r.get("bic") is None else float(r["bic"]) - best, 3),
             fmt_number(r.get("residual_sd_deg"), 3),
+            fmt_number(r["delay_s"] * 1e3 if isinstance(r.get("delay_s"), (int, float)) else None, 4),
             remark(r),
         )
         for r in rows
     )
+    title = (
+        f"Candidate structures (poles/zeros, d parameters with the delay; BIC selects {selected or 'none'}), "
+        "fitted on the estimation part"
+    )
     delay = candidates.get("delay_s")
-    title = f"Candidate structures (poles/zeros; BIC selects {selected or 'none'})"
-    if isinstance(delay, (int, float)):
-        title += f", each at the model's delay {delay * 1e3:.2f} ms, fitted on the estimation part"
-    columns = ("structure", "parameters d", "validation fit %", "AIC", "BIC", "ΔBIC", "residual sd (deg)", "")
+    if candidates.get("delay_refined"):
+        title += ", each delay refined from the model's"
+    elif isinstance(delay, (int, float)):
+        title += f" at the fixed delay {delay * 1e3:.3g} ms"
+    columns = ("structure", "d", "validation fit %", "AIC", "BIC", "ΔBIC", "residual sd (deg)", "delay (ms)", "")
     return Table(title, columns, body)
 
 

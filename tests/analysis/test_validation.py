@@ -52,7 +52,7 @@ def backlash(x: np.ndarray, half_width_deg: float) -> np.ndarray:
 
 
 @functools.cache
-def _plant_output(dead_band_deg: float) -> tuple[np.ndarray, np.ndarray]:
+def plant_output(dead_band_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """(u, y) at 1 kHz without noise: the paper's T(s) with its 7 ms delay, then the dead band if any."""
     u_fine = _held_mls_fine()
     y_fine = lsim_held(PAPER_NUM, PAPER_DEN, PAPER_DELAY_S, u_fine, TS / FINE)
@@ -64,7 +64,7 @@ def _plant_output(dead_band_deg: float) -> tuple[np.ndarray, np.ndarray]:
 def _record(seed: int, dead_band_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
     """(u, y, rest): the excitation with noise, and the mean of 100 noisy samples at rest before it
     (as the mls kind takes the rest level from the settle)."""
-    u, y = _plant_output(dead_band_deg)
+    u, y = plant_output(dead_band_deg)
     noise = NOISE_DEG * np.random.default_rng(seed).standard_normal(100 + y.size)
     return u, y + noise[100:], float(np.mean(noise[:100]))
 
@@ -104,7 +104,7 @@ def test_whole_test_bound_is_bonferroni_over_76_lags():
 
 def test_per_lag_bounds_fail_white_noise_often_and_the_whole_test_does_not():
     """The pitfall: any of 76 lags outside its own 99 % bound rejects white noise far more than 1 % of the time."""
-    u = _plant_output(0.0)[0][3000:]
+    u = plant_output(0.0)[0][3000:]
     per_lag_failures = whole_failures = 0
     for seed in range(200):
         rt = residual_test(u, np.random.default_rng(1000 + seed).standard_normal(u.size))
@@ -142,8 +142,8 @@ def test_a_dead_band_of_0_1_deg_fails_in_at_least_95_percent_of_40_seeds():
 
 def test_the_dead_band_is_not_a_gain_on_the_binary_input():
     """A plain gain change on ±2.2 deg would be fitted away; the dead band leaves a residual the model cannot take."""
-    u, y = _plant_output(DEAD_BAND_DEG)
-    _, y0 = _plant_output(0.0)
+    u, y = plant_output(DEAD_BAND_DEG)
+    _, y0 = plant_output(0.0)
     est = estimate_tf(u, y, TS, n_poles=2, n_zeros=1, delay_s=PAPER_DELAY_S)
     misfit = float(np.sqrt(np.mean(validation_residual(u, y, est) ** 2)))
     assert 0.02 < misfit < DEAD_BAND_DEG
@@ -168,6 +168,9 @@ def test_bic_selects_2_poles_1_zero_on_the_papers_plant(seed):
     by = {c.structure: c for c in selection.candidates}
     assert by["2/1"].n_parameters == 5  # 2 poles, 2 numerator coefficients, the delay
     assert by["2/1"].residual_sd_deg == pytest.approx(NOISE_DEG, rel=0.1)
+    # each refines its own delay from the 7 ms it is given: 2/0 wants about 5 ms (the lag its missing zero leaves)
+    assert by["2/1"].delay_s == pytest.approx(PAPER_DELAY_S, abs=2e-4)
+    assert by["2/0"].delay_s == pytest.approx(0.0049, abs=5e-4)
     # the lower orders miss dynamics by far; the higher ones gain less than their penalty
     assert by["2/0"].bic - by["2/1"].bic > 1000
     assert by["3/1"].bic > by["2/1"].bic and by["3/2"].bic > by["2/1"].bic
@@ -187,10 +190,12 @@ def test_a_rest_level_from_one_noisy_sample_can_mislead_the_selection():
 def test_a_structure_that_cannot_be_fitted_is_reported_failed_not_raised(monkeypatch):
     u, y, _ = _record(0)
     u, y = u[:200], y[:200]  # 100 estimation samples: too few for 6 poles and 5 zeros (12 parameters)
-    selection = compare_structures(u, y, TS, delay_s=PAPER_DELAY_S, structures=((2, 1), (6, 5)))
+    selection = compare_structures(u, y, TS, delay_s=PAPER_DELAY_S, structures=((2, 1), (6, 5)), delay_estimated=False)
     failed = selection.candidates[1]
     assert failed.failure is not None and "too few" in failed.failure and failed.bic is None
     assert selection.selected is not None and selection.selected.structure == "2/1"
+    fixed = selection.candidates[0]  # a delay not estimated stays put and is no parameter
+    assert fixed.delay_s == PAPER_DELAY_S and fixed.n_parameters == 4
 
     import coactbench.analysis.validation as validation
 
