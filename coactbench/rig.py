@@ -182,9 +182,47 @@ class Instruments(StrictModel):
     force_sensor: Instrument = Instrument()
 
 
+class UsmPhysics(StrictModel):
+    """The simulated USM's nonlinear physics around the driver's linear T(s) (decision 0010).
+
+    The rotor follows the plant's output: the driver feeds the plant's speed forward, through
+    a direction-dependent gain, and wins back the rotor's lag with its position loop; the
+    speed then goes through the motor's characteristic: stick-slip (a rotor at rest moves only
+    once the lag exceeds the stiction angle; a moving one stops within the dead band), a speed
+    drop under load, the rated speed as a limit; the gain and bandwidth drift as it warms.
+    """
+
+    position_loop_time_constant_s: float = Field(0.005, gt=0, le=0.1)  # how fast the driver wins back a lag
+    speed_limit_rpm: float = Field(120.0, gt=0)  # the rotor's speed never exceeds this
+    stiction_deg: float = Field(0.0, ge=0, le=5)  # the lag that frees a rotor at rest (stick)
+    dead_band_deg: float = Field(0.0, ge=0, le=5)  # the lag within which a moving rotor stops (slip)
+    direction_gain_percent: float = Field(0.0, ge=0, le=50)  # feed-forward +this % turning positive, -this % negative
+    stall_torque_n_m: float | None = Field(None, gt=0)  # the speed falls linearly to 0 at this load
+    thermal_gain_drift_percent: float = Field(0.0, ge=0, le=50)  # gain lost when warm
+    thermal_bandwidth_drift_percent: float = Field(0.0, ge=0, le=50)  # bandwidth lost when warm
+    thermal_time_constant_s: float = Field(600.0, gt=0)  # warming up from the start of the run
+
+    @model_validator(mode="after")
+    def _stick_then_slip(self) -> UsmPhysics:
+        if self.stiction_deg < self.dead_band_deg:
+            raise ValueError("stiction_deg must be at least dead_band_deg (a rotor at rest sticks harder)")
+        return self
+
+
+class EncoderPhysics(StrictModel):
+    """A simulated encoder's errors beyond its resolution (decision 0010)."""
+
+    jitter_counts: float = Field(0.0, ge=0, le=10)  # white reading noise before quantising, sd in counts
+    eccentricity_deg: float = Field(0.0, ge=0, le=1)  # once-per-revolution error, amplitude
+    eccentricity_phase_deg: float = Field(0.0, ge=-360, le=360)
+
+
 class Sim(StrictModel):
     # what the simulated USM really is; analysis never reads it (it uses usm.transfer_function)
     plant: TransferFunction
+    usm: UsmPhysics | Literal["linear"] = "linear"  # linear: the rotor is exactly the plant's output
+    usm_encoder: EncoderPhysics = EncoderPhysics()
+    link_encoder: EncoderPhysics = EncoderPhysics()
     physics_hz: float = Field(10000, ge=1000, le=100000)
     coulomb_friction_n: float = Field(ge=0)
     viscous_damping_n_s_per_m: float = Field(ge=0)

@@ -8,6 +8,14 @@ as the mean of the last 20 % of the hold. All times are measured from the comman
 
 Crossing times are linearly interpolated between the two samples that bracket them: the
 encoder is quantised, but the sample instants need not quantise the times as well.
+
+A reading that jitters (a USM at rest hunts by a count or so) is measured from its noise:
+the readings over the last 20 % of the previous hold give the initial value (their mean)
+and the noise (their sd). Then the first move is a departure of one count plus 3 sd, and the
+peak and the settling are read from the record smoothed over 3 ms (a centred moving average,
+which shifts no time), the settling band at least 3 sd of that; the 10 % and 90 % crossings
+stay on the readings (smoothing would round the sharp start a zero gives the response). A
+noise-free record (every pre-step reading the same) is measured exactly as it stands.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ SETTLING_FRACTION = 0.02
 
 # Quantised values compared with a count need a little slack for floating point.
 _COUNT_SLACK = 1e-6
+# A jittering record is smoothed over this long to read its rise, peak and settling.
+SMOOTHING_S = 0.003
 
 
 @dataclass(frozen=True)
@@ -119,27 +129,47 @@ def _settling_time(t: np.ndarray, hold: np.ndarray, final: float, band: float) -
     return float(t[last] + fraction * (t[last + 1] - t[last]))
 
 
+def _smoothed(x: np.ndarray, width: int) -> np.ndarray:
+    """Centred moving average over `width` samples (odd); the ends average what they have."""
+    if width <= 1:
+        return x
+    kernel = np.ones(width)
+    return np.convolve(x, kernel, mode="same") / np.convolve(np.ones_like(x), kernel, mode="same")
+
+
+def _pre_step(t: np.ndarray, output: np.ndarray, pre_start: int, i0: int) -> tuple[float, float, int]:
+    """The initial value, the reading noise (sd) and the smoothing width before the step at i0."""
+    n = max(1, int(math.ceil(FINAL_FRACTION * (i0 - pre_start))))
+    pre = output[max(pre_start, i0 - n) : i0]
+    if pre.size < 3 or np.ptp(pre) == 0.0:
+        return float(output[i0 - 1]), 0.0, 1  # noise-free: the last reading before the command changed
+    period = float(t[i0] - t[i0 - 1])
+    half = int(round(SMOOTHING_S / period / 2.0)) if period > 0 else 0
+    return float(np.mean(pre)), float(np.std(pre)), 2 * half + 1
+
+
 def _one_step(
-    t: np.ndarray, command: np.ndarray, output: np.ndarray, resolution: float, i0: int, end: int
+    t: np.ndarray, command: np.ndarray, output: np.ndarray, resolution: float, i0: int, end: int, pre_start: int = 0
 ) -> StepMetrics:
     t0 = float(t[i0])
     step_cmd = float(command[i0] - command[i0 - 1])
     direction = 1.0 if step_cmd > 0 else -1.0
-    initial = float(output[i0 - 1])  # the last reading before the command changed
+    initial, noise, width = _pre_step(t, output, pre_start, i0)
     hold = output[i0:end]
     n_final = max(1, int(math.ceil(FINAL_FRACTION * hold.size)))
     final = float(np.mean(hold[-n_final:]))
     response = final - initial
-    along = direction * (output[i0 - 1 : end] - initial)  # progress along the step, from the last pre-step sample
     times = t[i0 - 1 : end]
-    count = resolution * (1.0 - _COUNT_SLACK)
+    count = resolution * (1.0 - _COUNT_SLACK) + 3.0 * noise
 
     moved = _crossing_time(times, np.abs(output[i0 - 1 : end] - initial), count, 1)
     delay = None if moved is None else moved[0] - t0
 
+    along = direction * (output[i0 - 1 : end] - initial)  # progress along the step, from the last pre-step sample
+    smooth = _smoothed(output[max(pre_start, i0 - width) : end], width)[-(end - i0 + 1) :]
     size = direction * response  # > 0 when the response went the commanded way
     rise = to_final = peak_time = overshoot = settling = None
-    band = max(SETTLING_FRACTION * abs(response), resolution)
+    band = max(SETTLING_FRACTION * abs(response), resolution, 3.0 * noise / math.sqrt(width))
     if size >= resolution * (1.0 - _COUNT_SLACK):
         c10 = _crossing_time(times, along, 0.1 * size, 1)
         c90 = _crossing_time(times, along, 0.9 * size, 1)
@@ -148,10 +178,10 @@ def _one_step(
         reached = _crossing_time(times, along, size, 1)
         if reached is not None:
             to_final = reached[0] - t0
-        peak_t, peak_value = _peak(times, along)
+        peak_t, peak_value = _peak(times, direction * (smooth - initial))
         peak_time = peak_t - t0
         overshoot = max(0.0, 100.0 * (peak_value - size) / size)
-        settled = _settling_time(t[i0:end], output[i0:end], final, band)
+        settled = _settling_time(t[i0:end], smooth[1:], final, band)
         settling = None if settled is None else settled - t0
 
     shortfall = abs(step_cmd) - size
@@ -198,11 +228,13 @@ def step_metrics(
         raise ValueError("t_s must increase")
     steps = []
     warnings: list[str] = []
+    pre_start = 0
     for i0, end in find_steps(command):
         if end - i0 < 2:
             warnings.append(f"the command at {t[i0]:.3f} s is held for a single sample: skipped")
             continue
-        metrics = _one_step(t, command, output, resolution_deg, i0, end)
+        metrics = _one_step(t, command, output, resolution_deg, i0, end, pre_start)
+        pre_start = i0
         steps.append(metrics)
         if metrics.settling_time_s is None:
             warnings.append(

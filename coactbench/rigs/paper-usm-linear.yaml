@@ -1,5 +1,5 @@
-# The paper's prototype without run-to-run scatter: every run of a seed is exactly the nominal
-# physics. For tests against the simulator's truth; `--rig paper-usm-linear`.
+# The paper's prototype with a linear USM (exactly its T(s)), ideal encoders and no run-to-run scatter:
+# every run of a seed is the nominal physics. For tests of exact arithmetic; `--rig paper-usm-linear`.
 rig_id: paper-usm-linear
 description: 1-DOF co-actuation module driven by a GTUSM-60 ultrasonic motor, SRI M3701 force sensor at 0.16 m.
 geometry:
@@ -52,6 +52,8 @@ instruments:                   # the register: serials, certificates, calibratio
 sim:
   # what the simulated USM really is; the analysis never reads it (it uses usm.transfer_function)
   plant: {num: [179.2, 41386.0], den: [1.0, 240.4, 43170.0], delay_s: 0.007}
+  usm: linear                        # the rotor is exactly the plant's output (no stick-slip, speed limit...)
+  usm_encoder: {jitter_counts: 0.0}  # the encoders are ideal quantisers (paper-usm's USM encoder jitters)
   physics_hz: 10000
   coulomb_friction_n: 0.28           # at the tip: the free-space back-driving force is ~0.3-0.4 N
   viscous_damping_n_s_per_m: 0.6     # at the tip

@@ -1,4 +1,4 @@
-# The paper's prototype (usm-co-actuation-paper, Tables I and II, Eq. 3): the built-in rig.
+# The paper's prototype (Tables I and II, Eq. 3), its USM as nonlinear as the paper's (0010): the built-in rig.
 rig_id: paper-usm-prototype
 description: 1-DOF co-actuation module driven by a GTUSM-60 ultrasonic motor, SRI M3701 force sensor at 0.16 m.
 geometry:
@@ -50,7 +50,19 @@ instruments:                   # the register: serials, certificates, calibratio
   force_sensor: {serial: SIM-0002, certificate: null, calibration_due: null}
 sim:
   # what the simulated USM really is; the analysis never reads it (it uses usm.transfer_function)
-  plant: {num: [179.2, 41386.0], den: [1.0, 240.4, 43170.0], delay_s: 0.007}
+  plant: {num: [179.2, 41386.0], den: [1.0, 240.4, 43170.0], delay_s: 0.007}  # the USM's linear part
+  usm:                               # its nonlinear physics around that (decision 0010); linear: none
+    position_loop_time_constant_s: 0.03  # the driver wins back the rotor's lag over ~30 ms
+    speed_limit_rpm: 120             # rated speed
+    stiction_deg: 0.2                # a rotor at rest moves once the lag exceeds this (stick) ...
+    dead_band_deg: 0.05              # ... and a moving one stops within this (slip): Fig. 3's varying error
+    direction_gain_percent: 10       # turning positive 10 % faster than negative
+    stall_torque_n_m: 1.0            # the speed falls linearly with the load, to 0 at this torque
+    thermal_gain_drift_percent: 3    # gain and bandwidth lost when warm ...
+    thermal_bandwidth_drift_percent: 5
+    thermal_time_constant_s: 600     # ... warming over ~10 min of running
+  usm_encoder: {jitter_counts: 0.5, eccentricity_deg: 0.01, eccentricity_phase_deg: 30.0}
+  link_encoder: {jitter_counts: 0.0, eccentricity_deg: 0.01, eccentricity_phase_deg: -60.0}
   physics_hz: 10000
   coulomb_friction_n: 0.28           # at the tip: the free-space back-driving force is ~0.3-0.4 N
   viscous_damping_n_s_per_m: 0.6     # at the tip

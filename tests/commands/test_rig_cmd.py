@@ -30,7 +30,7 @@ def test_the_built_in_rig_has_no_ports(capsys):
 
 
 def test_every_device_answers_the_emulator(tmp_path, capsys):
-    with Emulator(load_rig().config) as emu:
+    with Emulator(load_rig("paper-usm-linear").config) as emu:
         emu.self_test()
         rig_path = write_test_rig(emu, tmp_path / "rig.yaml")  # a host timeout of 1 s: no stall near it
         assert main(["rig", "check", "--rig", str(rig_path)]) == 0
@@ -56,7 +56,7 @@ def test_every_device_answers_the_emulator(tmp_path, capsys):
 
 
 def test_one_line_per_missing_device(tmp_path, capsys):
-    with Emulator(load_rig().config) as emu:
+    with Emulator(load_rig("paper-usm-linear").config) as emu:
         emu.self_test()
         rig_path = write_test_rig(emu, tmp_path / "rig.yaml")  # a host timeout of 1 s: no stall near it
         data = yaml.safe_load(rig_path.read_text())

@@ -32,6 +32,7 @@ from scipy import signal
 from ... import lti
 from ...rig import RigConfig
 from .hand import Hand
+from .usm import Rotor
 from .variation import varied
 
 DEG = math.pi / 180.0
@@ -62,6 +63,11 @@ class World:
         self.holding_n_m = rig.usm.holding_torque_n_m
         self.usm_res_deg = rig.usm.encoder_resolution_deg
         self.link_res_deg = rig.link_encoder.resolution_deg
+        self.usm_enc, self.link_enc = sim.usm_encoder, sim.link_encoder
+        # the encoders' jitter on a stream of its own: the force noise a seed gives stays the same
+        self._jitter_rng = np.random.default_rng([int(seed), 0x0E2C0DE])
+        self._jitter: list[list[float]] = [[], []]  # blocks of draws: the USM's encoder, the link's
+        self._jitter_i = [0, 0]
         fs = rig.force_sensor
         self.force_axis = fs.axis_index
         self.force_range_n = fs.range_n
@@ -78,6 +84,8 @@ class World:
         self._last_plant_k = -1  # the tick length almost never changes
         self._last_plant: tuple[list[list[float]], list[float]] = ([], [])
         self.x = [0.0] * self.n
+        # the nonlinear rotor behind the plant (devices/sim/usm.py), or none: the rotor is the plant's output
+        self.rotor = None if sim.usm == "linear" else Rotor(sim.usm, a, b[:, 0], self.c, self.dt)
         self.delay_steps = int(round(sim.plant.delay_s / self.dt))
         self.u_delayed = 0.0  # the setpoint the plant sees now (after the delay)
         self.pending: deque[tuple[int, float]] = deque()  # (step it takes effect, value)
@@ -133,6 +141,8 @@ class World:
         self.x = [float(v) for v in -np.linalg.solve(a, b * u)]
         self.u_delayed = u
         self.pending.clear()
+        if self.rotor is not None:
+            self.rotor.reset(output_deg)
 
     def _plant(self, k: int) -> tuple[list[list[float]], list[float]]:
         if k == self._last_plant_k:
@@ -168,6 +178,8 @@ class World:
         if n_steps <= 0:
             return
         target = self.hand.target(self.steps * self.dt, self.link_rad, self.contact)
+        if self.rotor is not None:
+            self.rotor.warm_to(self.t_s)
         if not self._try_exact(n_steps, target):
             self._step_fine(n_steps, target)
         self.steps += n_steps
@@ -184,6 +196,8 @@ class World:
             self.u_delayed = pending.popleft()[1]
         if pending and pending[0][0] < s0 + n_steps:
             return False
+        if self.enabled and self.rotor is not None:
+            return False  # the rotor's characteristic is not linear: it is stepped finely
         span = n_steps * self.dt
         w0 = self.link_w
         attached = self.hand.link_attached
@@ -254,12 +268,16 @@ class World:
         holding_hand = target is not None
         tau_h = tau_c = 0.0
         contact = slipping = False
+        rotor = self.rotor
         for i in range(n_steps):
             # USM + driver plant (self-locked when disabled: the state stays put)
             if enabled:
                 while pending and pending[0][0] <= s0 + i:
                     u = pending.popleft()[1]
-                if nx == 2:
+                if rotor is not None:
+                    # the constraint bears the link's reaction, -tau_c
+                    cons = rotor.step(x, u, -tau_c) * DEG + slip
+                elif nx == 2:
                     x0, x1 = x
                     x[0] = phi[0][0] * x0 + phi[0][1] * x1 + gamma[0] * u
                     x[1] = phi[1][0] * x0 + phi[1][1] * x1 + gamma[1] * u
@@ -267,7 +285,8 @@ class World:
                 else:
                     x[:] = [sum(row[k] * x[k] for k in range(nx)) + g * u for row, g in zip(phi, gamma)]
                     plant_deg = sum(ck * xk for ck, xk in zip(c, x))
-                cons = plant_deg * DEG + slip
+                if rotor is None:
+                    cons = plant_deg * DEG + slip
             else:
                 cons = c_prev
             cons_w = (cons - c_prev) / dt
@@ -317,12 +336,24 @@ class World:
 
     # ---- sensors ---------------------------------------------------------------------------
     def usm_deg(self) -> float:
-        res = self.usm_res_deg
-        return round((self.constraint_rad / DEG - self.usm_zero_deg) / res) * res
+        return self._encoder(self.constraint_rad, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, 0)
 
     def link_deg(self) -> float:
-        res = self.link_res_deg
-        return round((self.link_rad / DEG - self.link_zero_deg) / res) * res
+        return self._encoder(self.link_rad, self.link_zero_deg, self.link_res_deg, self.link_enc, 1)
+
+    def _encoder(self, angle_rad: float, zero_deg: float, res_deg: float, enc, which: int) -> float:
+        """A reading: the angle, its once-per-revolution error and its jitter, counted in whole counts."""
+        deg = angle_rad / DEG - zero_deg
+        if enc.eccentricity_deg:
+            deg += enc.eccentricity_deg * math.sin(angle_rad + enc.eccentricity_phase_deg * DEG)
+        if enc.jitter_counts:
+            block, i = self._jitter[which], self._jitter_i[which]
+            if i >= len(block):
+                block = self._jitter[which] = self._jitter_rng.normal(0.0, 1.0, 4096).tolist()
+                i = 0
+            deg += enc.jitter_counts * res_deg * block[i]
+            self._jitter_i[which] = i + 1
+        return round(deg / res_deg) * res_deg
 
     def force_n(self) -> tuple[float, float, float]:
         """The hand-link force at the tip on the sensor's axis, as the sensor reports it."""

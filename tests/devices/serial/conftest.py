@@ -13,8 +13,8 @@ from .helpers import TEST_WATCHDOG_MS
 
 @pytest.fixture
 def paper_config():
-    """The built-in paper rig's configuration."""
-    return load_rig().config
+    """The paper rig with a linear USM and noise-free encoders: the byte exchanges and readings are exact."""
+    return load_rig("paper-usm-linear").config
 
 
 @pytest.fixture

@@ -92,7 +92,7 @@ def serve(
     **faults,
 ):
     """An emulator whose hand plays the protocol, and the rig file pointing at it."""
-    rig = load_rig()
+    rig = load_rig("paper-usm-linear")
     emu = make_emulator(rig.config, load_protocol(protocol_path, rig.config).model, watchdog_ms=watchdog_ms, **faults)
     rig_path = write_test_rig(emu, tmp_path / "emulator-rig.yaml", timeout_s=timeout_s)
     return emu, rig_path
@@ -117,7 +117,7 @@ def run_serial(tmp_path: Path, protocol_path: Path, rig_path: Path, name: str = 
 
 
 def run_sim(tmp_path: Path, protocol_path: Path):
-    rig = load_rig()
+    rig = load_rig("paper-usm-linear")  # the emulator's rig (serve)
     loaded = load_protocol(protocol_path, rig.config)
     path = tmp_path / "sim.h5"
     seed = rig.config.sim.seed
@@ -165,7 +165,7 @@ def test_step_protocol_matches_the_simulated_rig(make_emulator, tmp_path):
     assert serial.status == "complete" and serial.attrs["device"] == "serial"
     assert serial.n == 640
     sim = run_sim(tmp_path, protocol_path)
-    p = load_protocol(protocol_path, load_rig().config).model
+    p = load_protocol(protocol_path, load_rig("paper-usm-linear").config).model
     got, want = step_finals(serial, p), step_finals(sim, p)
     print("final constraint per step, serial vs sim:", [f"{g:.3f}/{w:.3f}" for g, w in zip(got, want)])
     for g, w in zip(got, want):
@@ -366,7 +366,7 @@ def test_the_force_sensor_vanishing_fails_the_run_and_disables_the_motor(make_em
 
 def test_a_sample_rate_the_baud_rate_cannot_carry_is_refused(make_emulator, tmp_path):
     protocol_path = REPO / "protocols" / "step.yaml"
-    emu = make_emulator(load_rig().config)
+    emu = make_emulator(load_rig("paper-usm-linear").config)
     rig_path = write_test_rig(emu, tmp_path / "slow-rig.yaml", baud=115200)
     proc, out = run_serial(tmp_path, protocol_path, rig_path)
     assert proc.returncode == 2

@@ -210,7 +210,7 @@ def test_write_rig_points_the_rig_at_the_ptys(emulator, tmp_path):
         emulator.force_port,
         "sri-m8128",
     )
-    original = load_rig().config.model_dump()
+    original = load_rig("paper-usm-linear").config.model_dump()
     assert {k: v for k, v in rig.model_dump().items() if k != "connection"} == {
         k: v for k, v in original.items() if k != "connection"
     }
