@@ -28,6 +28,7 @@ from statistics import NormalDist
 
 import numpy as np
 
+from ..lti import simulate
 from .sysid import TfEstimate, estimate_tf
 
 __all__ = [
@@ -41,6 +42,8 @@ __all__ = [
     "compare_structures",
     "cross_correlation",
     "information_criteria",
+    "model_residual_test",
+    "output_sensitivities",
     "residual_test",
     "validation_residual",
     "whole_test_z",
@@ -103,13 +106,14 @@ def validation_residual(u: np.ndarray, y: np.ndarray, model: TfEstimate) -> np.n
 
 @dataclass(frozen=True, eq=False)
 class ResidualCorrelation:
-    """One correlation curve: lags (samples), values, `resid`'s per-lag bound and the whole test's bound."""
+    """One correlation curve: lags (samples), values, `resid`'s per-lag bound and the whole test's
+    bound at each lag (the cross-correlation's grows where the fitted parameters' error shows)."""
 
     name: str
     lags: np.ndarray
     values: np.ndarray
     bound_per_lag: float
-    bound_whole_test: float
+    bound_whole_test: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -161,12 +165,23 @@ class ResidualTest:
 
 
 def _worst(curve: ResidualCorrelation) -> WorstLag:
-    i = int(np.argmax(np.abs(curve.values)))
-    return WorstLag(curve.name, int(curve.lags[i]), float(curve.values[i]), curve.bound_whole_test)
+    i = int(np.argmax(np.abs(curve.values) / curve.bound_whole_test))
+    return WorstLag(curve.name, int(curve.lags[i]), float(curve.values[i]), float(curve.bound_whole_test[i]))
 
 
-def residual_test(u: np.ndarray, e: np.ndarray, max_lag: int = 25, confidence: float = 0.99) -> ResidualTest:
-    """`resid`'s correlations of the residual e (validation part) and the input u over the same samples."""
+def residual_test(
+    u: np.ndarray,
+    e: np.ndarray,
+    max_lag: int = 25,
+    confidence: float = 0.99,
+    cross_variance_added: np.ndarray | None = None,
+) -> ResidualTest:
+    """`resid`'s correlations of the residual e (validation part) and the input u over the same samples.
+
+    Under H0 each normalised correlation has variance 1/N; cross_variance_added (per lag
+    −max_lag..max_lag) is what the fitted parameters' own error adds to the cross-correlation's
+    (model_residual_test computes it).
+    """
     u = np.asarray(u, dtype=float)
     e = np.asarray(e, dtype=float)
     if u.shape != e.shape or u.ndim != 1:
@@ -176,19 +191,94 @@ def residual_test(u: np.ndarray, e: np.ndarray, max_lag: int = 25, confidence: f
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence}")
     n = e.size
+    added = np.zeros(2 * max_lag + 1) if cross_variance_added is None else np.asarray(cross_variance_added, float)
+    if added.shape != (2 * max_lag + 1,) or np.any(added < 0):
+        raise ValueError(f"cross_variance_added must hold {2 * max_lag + 1} values >= 0")
     per_lag_z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
     z = whole_test_z(3 * max_lag + 1, confidence)
     auto = ResidualCorrelation(
-        AUTOCORRELATION, np.arange(1, max_lag + 1), autocorrelation(e, max_lag), per_lag_z / n**0.5, z / n**0.5
+        AUTOCORRELATION,
+        np.arange(1, max_lag + 1),
+        autocorrelation(e, max_lag),
+        per_lag_z / n**0.5,
+        np.full(max_lag, z / n**0.5),
     )
     cross = ResidualCorrelation(
         CROSS_CORRELATION,
         np.arange(-max_lag, max_lag + 1),
         cross_correlation(u, e, max_lag),
         per_lag_z / n**0.5,
-        z / n**0.5,
+        z * np.sqrt(1.0 / n + added),
     )
     return ResidualTest(n, max_lag, confidence, per_lag_z, z, auto, cross, _worst(auto), _worst(cross))
+
+
+# ----------------------------------------------------------------------------- a fitted model's residual
+
+
+def output_sensitivities(u: np.ndarray, model: TfEstimate) -> np.ndarray:
+    """∂ŷ/∂θ over the whole record (samples × parameters, in model.parameter_names' order:
+    den[1..n], num[0..m], delay_s unless fixed), by central differences of the simulation."""
+    u0 = np.asarray(u, dtype=float) - model.offset_deg
+    ts = model.sample_period_s
+    num, den, delay = np.array(model.num), np.array(model.den), model.delay_s
+    columns = []
+    for which, index in [("den", i) for i in range(1, den.size)] + [("num", j) for j in range(num.size)]:
+        base = den if which == "den" else num
+        h = 1e-6 * max(abs(float(base[index])), 1.0)
+        up, down = base.copy(), base.copy()
+        up[index] += h
+        down[index] -= h
+        pair = [(up, den) if which == "num" else (num, up), (down, den) if which == "num" else (num, down)]
+        columns.append((simulate(*pair[0], delay, u0, ts) - simulate(*pair[1], delay, u0, ts)) / (2 * h))
+    if not model.delay_fixed:
+        h = 1e-3 * ts
+        low = max(delay - h, 0.0)
+        columns.append((simulate(num, den, delay + h, u0, ts) - simulate(num, den, low, u0, ts)) / (delay + h - low))
+    return np.column_stack(columns)
+
+
+def _parameter_covariance(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    """σ²(JᵀJ)⁻¹ of an output-error fit (white residual), with unit columns: their scales differ by 10⁷."""
+    dof = max(residual.size - jacobian.shape[1], 1)
+    sigma2 = float(np.dot(residual, residual)) / dof
+    norms = np.linalg.norm(jacobian, axis=0)
+    norms[norms == 0] = 1.0
+    unit = jacobian / norms
+    return sigma2 * np.linalg.pinv(unit.T @ unit) / np.outer(norms, norms)
+
+
+def model_residual_test(
+    u: np.ndarray, y: np.ndarray, model: TfEstimate, max_lag: int = 25, confidence: float = 0.99
+) -> ResidualTest:
+    """The residual tests of a model fitted on the estimation part, on the validation part.
+
+    The validation residual is v − ψᵀδθ: the noise, plus the fitted parameters' error δθ
+    (covariance P from the estimation part) seen through the sensitivities ψ. To first order
+    that error leaves the autocorrelation alone (its part is O(d/N)) but adds gₖᵀPgₖ/(Σu²Σe²) to
+    the cross-correlation's variance, gₖ = Σₜu(t)ψ(t+k): up to 1/N_estimation at lags where
+    u is well explained by ψ. Without it a correct model would fail about 4 % of the time.
+    """
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n_est = model.n_estimation
+    y0 = y - model.offset_deg
+    psi = output_sensitivities(u, model)
+    residual = y0 - model.simulate(u - model.offset_deg)
+    cov = _parameter_covariance(psi[:n_est], residual[:n_est])
+    u_val = u[n_est:] - np.mean(u[n_est:])
+    e_val = residual[n_est:] - np.mean(residual[n_est:])
+    psi_val = psi[n_est:] - psi[n_est:].mean(axis=0)
+    n = e_val.size
+    g = np.array(
+        [
+            u_val[: n - k] @ psi_val[k:] if k >= 0 else u_val[-k:] @ psi_val[: n + k]
+            for k in range(-max_lag, max_lag + 1)
+        ]
+    )
+    scale = float(np.dot(u_val, u_val)) * float(np.dot(e_val, e_val))
+    added = np.einsum("ki,ij,kj->k", g, cov, g) / scale if scale > 0 else np.zeros(2 * max_lag + 1)
+    return residual_test(u[n_est:], residual[n_est:], max_lag, confidence, np.clip(added, 0.0, None))
 
 
 # ----------------------------------------------------------------------------- structures

@@ -415,10 +415,9 @@ def _curve(c) -> dict[str, Any]:
 
 
 def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
-    from ..analysis.validation import residual_test, validation_residual
+    from ..analysis.validation import model_residual_test
 
-    n_est = est.n_estimation
-    e = validation_residual(u, y, est)
+    n_validation = u.size - est.n_estimation
     names = (
         "residual_test",
         "residual_autocorrelation_worst",
@@ -427,10 +426,10 @@ def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
         "residual_autocorrelation",
         "residual_cross_correlation",
     )
-    if e.size < 4 * RESIDUAL_MAX_LAG:
-        why = f"the validation part has {e.size} samples, too few for the residual tests (lags up to 25)"
+    if n_validation < 4 * RESIDUAL_MAX_LAG:
+        why = f"the validation part has {n_validation} samples, too few for the residual tests (lags up to 25)"
         return {name: Result(None, "") for name in names}, [], [why]
-    rt = residual_test(u[n_est:], e, RESIDUAL_MAX_LAG, RESIDUAL_CONFIDENCE)
+    rt = model_residual_test(u, y, est, RESIDUAL_MAX_LAG, RESIDUAL_CONFIDENCE)
     worst = rt.worst
     results = {
         "residual_test": Result(rt.statistic, ""),
@@ -753,13 +752,14 @@ def _residual_stems(ax, curve: dict[str, Any], colour: str, label: str) -> bool:
 
     lags = np.asarray(curve.get("lag") or [], dtype=float)
     values = np.asarray(curve.get("value") or [], dtype=float)
-    per_lag, whole = curve.get("bound_per_lag"), curve.get("bound_whole_test")
-    if lags.size == 0 or lags.size != values.size or not isinstance(whole, (int, float)):
+    per_lag = curve.get("bound_per_lag")
+    whole = np.asarray(curve.get("bound_whole_test") or [], dtype=float)
+    if lags.size == 0 or lags.size != values.size or whole.size != lags.size:
         return False
     if isinstance(per_lag, (int, float)):
         ax.axhspan(-per_lag, per_lag, color="#9a9a9a", alpha=0.25, lw=0, label="99 % per lag (resid)")
-    ax.axhline(whole, color=C_LIMIT, lw=0.9, ls="--", label="99 % as a whole (the test)")
-    ax.axhline(-whole, color=C_LIMIT, lw=0.9, ls="--")
+    ax.plot(lags, whole, color=C_LIMIT, lw=0.9, ls="--", label="99 % as a whole (the test)")
+    ax.plot(lags, -whole, color=C_LIMIT, lw=0.9, ls="--")
     outside = np.abs(values) > whole
     ax.vlines(lags, 0.0, values, color=colour, lw=1.0)
     ax.plot(lags[~outside], values[~outside], ls="none", marker="o", ms=3, color=colour, label=label)
@@ -768,7 +768,7 @@ def _residual_stems(ax, curve: dict[str, Any], colour: str, label: str) -> bool:
             lags[outside], values[outside], ls="none", marker="o", ms=4, color=C_LIMIT, label="outside the test's bound"
         )
     ax.axhline(0.0, color="#333333", lw=0.6)
-    reach = max(1.25 * whole, 1.1 * float(np.max(np.abs(values))))
+    reach = max(1.25 * float(np.max(whole)), 1.1 * float(np.max(np.abs(values))))
     ax.set_ylim(-reach, reach)
     return True
 
@@ -802,7 +802,8 @@ def _residual_figure(ctx, prefix: str):
         f"{prefix}-residuals",
         "MATLAB resid's residual tests: the normalised autocorrelation of the residual e = y − ŷ (top) and its "
         "cross-correlation with the input (bottom). Grey: resid's per-lag 99 % band ±2.576/√N; dashed red: "
-        "the Bonferroni bound that makes the 76 lags one test at 99 % (decision 0011).",
+        "the Bonferroni bound that makes the 76 lags one test at 99 % (decision 0011); the cross-correlation's "
+        "widens where the fitted parameters' own error shows.",
     )
 
 

@@ -17,6 +17,8 @@ from coactbench.analysis.validation import (
     compare_structures,
     cross_correlation,
     information_criteria,
+    model_residual_test,
+    output_sensitivities,
     residual_test,
     validation_residual,
     whole_test_z,
@@ -72,7 +74,7 @@ def _record(seed: int, dead_band_deg: float = 0.0) -> tuple[np.ndarray, np.ndarr
 def _test_of(u: np.ndarray, y: np.ndarray, rest: float):
     # the delay is fixed at the truth to keep 80 fits fast; its search is test_sysid's business
     est = estimate_tf(u, y, TS, n_poles=2, n_zeros=1, delay_s=PAPER_DELAY_S, rest_deg=rest)
-    return residual_test(u[est.n_estimation :], validation_residual(u, y, est))
+    return model_residual_test(u, y, est)
 
 
 # ---- the correlations themselves ---------------------------------------------------------------
@@ -97,7 +99,7 @@ def test_whole_test_bound_is_bonferroni_over_76_lags():
     rt = residual_test(np.ones(3000).cumsum() % 7, np.random.default_rng(0).standard_normal(3000))
     assert rt.per_lag_z == pytest.approx(2.5758, abs=1e-4)
     assert rt.autocorrelation.bound_per_lag == pytest.approx(2.5758 / math.sqrt(3000), abs=1e-6)
-    assert rt.cross_correlation.bound_whole_test == pytest.approx(whole_test_z(76, 0.99) / math.sqrt(3000))
+    assert rt.cross_correlation.bound_whole_test == pytest.approx(np.full(51, whole_test_z(76, 0.99) / math.sqrt(3000)))
     assert rt.autocorrelation.lags.tolist() == list(range(1, 26))
     assert rt.cross_correlation.lags.tolist() == list(range(-25, 26))
 
@@ -120,6 +122,34 @@ def test_bad_arguments_are_refused():
         residual_test(np.zeros(50), np.zeros(50))
     with pytest.raises(ValueError, match="same length"):
         residual_test(np.zeros(500), np.zeros(400))
+
+
+def test_the_fitted_parameters_error_widens_the_cross_correlation_bound_as_measured():
+    """The validation residual holds the estimate's own error ψᵀδθ: over 300 seeds, the spread of the
+    cross-correlation at each lag matches √(1/N + gᵀPg/(Σu²Σe²)), not the 1/√N of white noise."""
+    values, predicted = [], []
+    for seed in range(300):
+        u, y, rest = _record(2000 + seed)
+        est = estimate_tf(u, y, TS, n_poles=2, n_zeros=1, delay_s=PAPER_DELAY_S, rest_deg=rest)
+        rt = model_residual_test(u, y, est)
+        values.append(rt.cross_correlation.values)
+        predicted.append(rt.cross_correlation.bound_whole_test / rt.whole_test_z)
+    sd = np.std(values, axis=0)
+    expected = np.mean(predicted, axis=0)
+    n = 3000
+    assert np.max(expected) > 1.2 / math.sqrt(n)  # the widening is real (up to √2 for a 50/50 split)
+    np.testing.assert_allclose(sd, expected, rtol=0.15)  # 300 seeds: the sd itself is known to ±4 %
+    assert np.mean(np.abs(sd - 1 / math.sqrt(n))) > 3 * np.mean(np.abs(sd - expected))
+
+
+def test_sensitivities_are_the_model_outputs_derivatives():
+    u, y, rest = _record(0)
+    est = estimate_tf(u, y, TS, n_poles=2, n_zeros=1, rest_deg=rest)
+    psi = output_sensitivities(u, est)
+    assert psi.shape == (u.size, 5)  # den[1], den[2], num[0], num[1], delay_s
+    # the DC gain's direction: scaling num by (1 + ε) moves ŷ by ε·ŷ
+    y_hat = est.simulate(u - est.offset_deg)
+    np.testing.assert_allclose(psi[:, 2] * est.num[0] + psi[:, 3] * est.num[1], y_hat, rtol=1e-5, atol=1e-6)
 
 
 # ---- the verdict on data with and without a dead band ------------------------------------------

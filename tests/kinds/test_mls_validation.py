@@ -53,6 +53,11 @@ def _analysed(dead_band_deg: float, model: str = "{poles: 2, zeros: 1, delay: tr
     return run, loaded.kind.analyze(run, loaded.model, None)
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="paper-usm-linear's encoders are pure quantisers: on the held output the quantisation error is "
+    "constant over each flat part, not white (decision 0011); this passes once that rig's encoder dithers",
+)
 def test_the_example_run_on_the_linear_rig_passes_the_residual_test(example_run):
     analysis = analyze_run(read_run(example_run("mls")))
     r = analysis.results
@@ -65,6 +70,27 @@ def test_the_example_run_on_the_linear_rig_passes_the_residual_test(example_run)
     auto, cross = r["residual_autocorrelation"].value, r["residual_cross_correlation"].value
     assert len(auto["lag"]) == 25 and len(cross["lag"]) == 51
     assert auto["bound_per_lag"] == pytest.approx(2.5758 / np.sqrt(6000 - n), rel=1e-4)
+
+
+def test_the_example_runs_residuals_fail_only_by_the_quantiser(example_run):
+    """The same run's noise-free plant output (/truth) read through a dithered quantiser (0.5 count
+    of jitter before rounding, as paper-usm's encoder) passes; read through the pure quantiser, fails."""
+    run = read_run(example_run("mls"))
+    count = 0.022
+    recorded = run.samples["constraint"].copy()
+    np.testing.assert_allclose(recorded, np.round(run.truth["constraint"] / count) * count, atol=1e-9)
+    jitter = 0.5 * count * np.random.default_rng(0).standard_normal(recorded.size)
+    run.samples["constraint"] = np.round((run.truth["constraint"] + jitter) / count) * count
+    try:
+        analysis = analyze_run(run)
+    finally:
+        run.samples["constraint"] = recorded
+    r = analysis.results
+    assert r["residual_test"].value <= 1.0, r["residual_worst_lag"].value
+    assert r["selected_structure"].value == "2/1"
+    quantised = analyze_run(run).results
+    assert quantised["residual_test"].value > 2.0  # the pure quantiser's residual holds over each shift
+    assert quantised["residual_worst_lag"].value["correlation"] == "autocorrelation"
 
 
 def test_white_residuals_pass_with_a_note_and_no_warning():
