@@ -28,20 +28,29 @@ def builtin_rig():
     return load_rig()
 
 
-@pytest.fixture(scope="session")
-def example_run(tmp_path_factory, paper_rig):
-    """example_run("wall") -> path of a run of protocols/wall.yaml (seed 0), made once per session."""
-    folder = tmp_path_factory.mktemp("example_runs")
+def _runs_of(folder: Path, rig):
     made: dict[str, Path] = {}
 
     def get(name: str, seed: int = 0) -> Path:
         key = f"{name}-{seed}"
         if key not in made:
-            loaded = load_protocol(PROTOCOLS / f"{name}.yaml", paper_rig.config)
-            devices = open_devices("sim", paper_rig, loaded.model, seed)
+            loaded = load_protocol(PROTOCOLS / f"{name}.yaml", rig.config)
+            devices = open_devices("sim", rig, loaded.model, seed)
             path = folder / f"{key}.h5"
-            run_protocol(loaded, paper_rig, devices, path, seed=seed)
+            run_protocol(loaded, rig, devices, path, seed=seed)
             made[key] = path
         return made[key]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def example_run(tmp_path_factory, paper_rig):
+    """example_run("wall") -> path of a run of protocols/wall.yaml (seed 0) on the linear rig, made once."""
+    return _runs_of(tmp_path_factory.mktemp("example_runs"), paper_rig)
+
+
+@pytest.fixture(scope="session")
+def builtin_run(tmp_path_factory, builtin_rig):
+    """builtin_run("mls") -> the same on the built-in rig (its nonlinear USM and its scatter), made once."""
+    return _runs_of(tmp_path_factory.mktemp("builtin_runs"), builtin_rig)

@@ -44,8 +44,6 @@ class Rotor:
         self.p = physics
         self.a, self.b, self.dt = a, b, dt
         self.c = c
-        self.ca = [float(v) for v in np.asarray(c) @ a]  # d(Cx)/dt = CA x + CB u
-        self.cb = float(np.asarray(c) @ b)
         self.inv_tau = 1.0 / physics.position_loop_time_constant_s
         self.breakaway_deg_s = physics.stiction_deg * self.inv_tau
         self.dead_zone_deg_s = physics.dead_band_deg * self.inv_tau
@@ -54,6 +52,7 @@ class Rotor:
         self.down = 1.0 - physics.direction_gain_percent / 100.0
         self.stall = physics.stall_torque_n_m or math.inf
         self.rotor_deg = 0.0
+        self.y_ref_deg = 0.0  # the plant's output at the last step
         self.speed_deg_s = 0.0
         self.stuck = True
         self.gain = 1.0
@@ -81,7 +80,7 @@ class Rotor:
             self.phi, self.gamma = self._discretised(rate)
 
     def reset(self, output_deg: float) -> None:
-        self.rotor_deg = output_deg
+        self.rotor_deg = self.y_ref_deg = output_deg
         self.speed_deg_s = 0.0
         self.stuck = True
 
@@ -93,8 +92,9 @@ class Rotor:
         phi, gamma = self.phi, self.gamma
         x[:] = [sum(row[k] * xk for k, xk in enumerate(x)) + g * u for row, g in zip(phi, gamma)]
         y_ref = self.gain * sum(ck * xk for ck, xk in zip(self.c, x))
-        v_ref = self.gain * self.rate * (sum(a * xk for a, xk in zip(self.ca, x)) + self.cb * u)
-        demand = v_ref * (self.up if v_ref > 0.0 else self.down) + (y_ref - self.rotor_deg) * self.inv_tau
+        v_ref = (y_ref - self.y_ref_deg) / self.dt  # the plant's own move this step, as a speed
+        # the lag is the one the step starts from: the plant's own move this step is fed forward
+        demand = v_ref * (self.up if v_ref > 0.0 else self.down) + (self.y_ref_deg - self.rotor_deg) * self.inv_tau
         if self.stuck and abs(demand) <= self.breakaway_deg_s:
             v = 0.0
         else:
@@ -105,5 +105,6 @@ class Rotor:
             v *= max(0.0, 1.0 - abs(load_n_m) / self.stall)
         v = min(max(v, -self.v_max_deg_s), self.v_max_deg_s)
         self.speed_deg_s = v
-        self.rotor_deg += v * self.dt
+        self.rotor_deg += v * self.dt  # a rotor that turns as asked (v = v_ref) stays exactly on y_ref
+        self.y_ref_deg = y_ref
         return self.rotor_deg
