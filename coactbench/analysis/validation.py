@@ -8,10 +8,14 @@ whole: each of the 3M + 1 correlations is held against the Bonferroni bound
 ±z(1 − α/(2(3M + 1)))/√N (decision 0011). 76 lags each against its own 99 % bound would fail
 a white residual about half the time (0.99⁷⁶ ≈ 0.47).
 
-Under H0 (e white, independent of u) every normalised correlation has variance at most 1/N,
-whatever the colour of the input: Var(Σₜ u(t)e(t+k)) = σ²Σₜu(t)². The input's colour (the
-MLS is held for many samples) only correlates neighbouring lags with one another, which the
-Bonferroni bound allows for without modelling it (it is then conservative).
+Under H0 with e white and independent of u every normalised correlation has variance at most
+1/N, whatever the colour of the input: Var(Σₜ u(t)e(t+k)) = σ²Σₜu(t)². The input's colour
+(the MLS is held for 20 samples) only correlates neighbouring lags with one another, which the
+Bonferroni bound allows for without modelling it (it is then conservative). A *fitted*
+model's validation residual is not quite that e, though: it also holds the estimate's own
+error seen through the output sensitivities, which is correlated with the input and widens
+the cross-correlation's spread by up to √(1 + N/N_estimation); `model_residual_test` adds
+that variance per lag (the autocorrelation's share is second order).
 
 Structure selection: candidate numbers of poles and zeros are fitted by `sysid.estimate_tf`
 on the same estimation part and compared by validation fit, AIC and BIC (output error with
@@ -265,7 +269,8 @@ def model_residual_test(
     y0 = y - model.offset_deg
     psi = output_sensitivities(u, model)
     residual = y0 - model.simulate(u - model.offset_deg)
-    cov = _parameter_covariance(psi[:n_est], residual[:n_est])
+    # σ² of the demeaned residual, as the correlations are: a misfit's offset is no noise
+    cov = _parameter_covariance(psi[:n_est], residual[:n_est] - np.mean(residual[:n_est]))
     u_val = u[n_est:] - np.mean(u[n_est:])
     e_val = residual[n_est:] - np.mean(residual[n_est:])
     psi_val = psi[n_est:] - psi[n_est:].mean(axis=0)
