@@ -153,3 +153,28 @@ def test_coarse_sampling_is_flagged():
     y1 = np.round(np.interp(t1, fine, y_fine) / 0.022) * 0.022
     fine_metrics = step_metrics(t1, np.where(t1 >= 0.1, 4.0, 0.0), y1, 0.022)
     assert not any("resolved only" in w for w in fine_metrics.warnings)
+
+
+def test_a_jittering_record_is_measured_from_its_noise():
+    """Readings with 0.5 count of white jitter before the quantiser, as the built-in rig's USM encoder."""
+    t, command, _, (_, y_fine, _) = _record()
+    ref = _reference_unit_step()
+    rng = np.random.default_rng(7)
+    jittered = quantise(y_fine[::FINE] + rng.normal(0.0, 0.5 * COUNT_DEG, t.size))
+    a = step_metrics(t, command, jittered, COUNT_DEG)
+    clean = step_metrics(t, command, quantise(y_fine[::FINE]), COUNT_DEG)
+    # a move of one count plus 3 sd of the noise: the delay a little later than the noise-free one's, never earlier
+    assert clean.delay_s is not None and a.delay_s is not None
+    assert clean.delay_s <= a.delay_s <= clean.delay_s + 0.0015
+    assert a.delay_s == pytest.approx(PAPER_DELAY_S, abs=0.0015)
+    assert a.overshoot_percent == pytest.approx(ref["overshoot_percent"], abs=1.5)
+    assert a.rise_time_s == pytest.approx(ref["rise_time_s"], rel=0.15)
+    assert a.time_to_final_s == pytest.approx(ref["time_to_final_s"], abs=0.0015)
+    assert a.settling_time_s is not None and a.settling_time_s < 0.06
+    assert a.steady_state_error_percent == pytest.approx(100 * (1 - ref["dc_gain"]), abs=0.5)
+    # without the noise-aware reading, the first reading off the last one would be taken for the move
+    naive_first = [
+        t[i0 + np.argmax(np.abs(jittered[i0:] - jittered[i0 - 1]) >= COUNT_DEG * 0.999)] - t[i0]
+        for i0, _ in find_steps(command)
+    ]
+    assert np.median(naive_first) < 0.004
