@@ -15,7 +15,7 @@ from pydantic import Field
 
 from .base import Kind
 
-BUILTIN = ("step", "mls", "free_space", "clearance_sweep", "virtual_wall", "multisine")
+BUILTIN = ("step", "mls", "free_space", "clearance_sweep", "virtual_wall", "multisine", "z_width")
 
 _registry: dict[str, Kind] = {}
 _union_cache: dict[tuple[str, ...], Any] = {}

@@ -267,6 +267,16 @@ class ContactResponse:
 At = Callable[[tuple, str], str]  # (field path, what is wrong) -> "file:line: field: what is wrong"
 
 
+@dataclass(frozen=True)
+class SweepPoint:
+    """One point of a kind that expands into several runs (coactbench/sweep.py runs each as its own run)."""
+
+    index: int
+    label: str  # file-name-safe: the point's run file is <label>.h5 in the sweep folder
+    model: Any  # the point's own protocol: the kind's model with the point fixed
+    values: Mapping[str, Any]  # what the point is, for the sweep summary (JSON numbers and strings)
+
+
 # ---- the interface ---------------------------------------------------------------------------
 
 
@@ -292,6 +302,10 @@ class Kind:
 
     def schedule(self, model: Any) -> Schedule:
         raise NotImplementedError
+
+    def points(self, model: Any) -> list[SweepPoint] | None:
+        """The runs a sweep protocol expands into (each its own seeded run), or None: one run."""
+        return None
 
     def control(self, model: Any, rig: RigConfig, schedule: Schedule) -> ControlLaw:
         """The law for the whole run; excitation kinds play the schedule's setpoints."""

@@ -51,14 +51,13 @@ class World:
         self.rng = np.random.default_rng(seed)
         r = rig.geometry.link_radius_m
         self.radius_m = r
-        self.inertia = rig.link_inertia_kg_m2
         # tip quantities -> joint quantities: k_rot = k_tip * r^2, torque = force * r
         self.friction_n_m = sim.coulomb_friction_n * r
         self.viscous_n_m_s = sim.viscous_damping_n_s_per_m * r * r
         self.k_contact = sim.contact_stiffness_n_per_mm * 1000.0 * r * r
         self.b_contact = sim.contact_damping_n_s_per_m * r * r
-        self.k_hand = sim.hand_stiffness_n_per_mm * 1000.0 * r * r
-        self.b_hand = sim.hand_damping_n_s_per_m * r * r
+        self._link_cache: dict[tuple[int, bool], tuple] = {}
+        self._grip(hand)
         self.clearance_rad = rig.geometry.max_clearance_deg * DEG
         self.holding_n_m = rig.usm.holding_torque_n_m
         self.usm_res_deg = rig.usm.encoder_resolution_deg
@@ -89,7 +88,6 @@ class World:
         self.delay_steps = int(round(sim.plant.delay_s / self.dt))
         self.u_delayed = 0.0  # the setpoint the plant sees now (after the delay)
         self.pending: deque[tuple[int, float]] = deque()  # (step it takes effect, value)
-        self._link_cache: dict[tuple[int, bool], tuple] = {}
 
         # state
         self.t_s = 0.0
@@ -125,8 +123,25 @@ class World:
         if self.enabled and not on:
             # the run is over: the operator lets go of the link (the zero after the run reads no hand)
             self.hand = Hand()
+            self._grip(self.hand)
             self.hand_force_n = 0.0
         self.enabled = on
+
+    def _grip(self, hand: Hand) -> None:
+        """The hand's impedance at the joint: its own grip if it brings one (this run's grip scatter
+        applied), else the rig's; its mass moves with the link while attached."""
+        sim, r = self.rig.sim, self.radius_m
+        if hand.stiffness_n_per_mm is None:
+            self.k_hand = sim.hand_stiffness_n_per_mm * 1000.0 * r * r
+        else:
+            scatter = float(self.variation.get("hand_stiffness_factor", 1.0))
+            self.k_hand = hand.stiffness_n_per_mm * scatter * 1000.0 * r * r
+        damping = sim.hand_damping_n_s_per_m if hand.damping_n_s_per_m is None else hand.damping_n_s_per_m
+        self.b_hand = damping * r * r
+        self.inertia = self.rig.link_inertia_kg_m2
+        if hand.mass_kg is not None and hand.link_attached:
+            self.inertia += hand.mass_kg * r * r
+        self._link_cache.clear()  # the exact link steps depend on the inertia and the grip
 
     def zero(self) -> None:
         self.usm_zero_deg = self.constraint_rad / DEG

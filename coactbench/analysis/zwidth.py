@@ -1,0 +1,332 @@
+"""Z-width: stability and passivity of an admittance wall with a hand on it, measured and predicted.
+
+Measured, per point of a grid (arrays of one contact in, a frozen dataclass out):
+
+- `oscillation`: the force's oscillation within a band (above the operator's own motion, up
+  to the command loop's Nyquist frequency): amplitude sqrt(2)·rms in the hold's first and last
+  halves, their ratio as the growth, and the dominant frequency over the whole contact from a
+  Hann-windowed, zero-padded spectrum with a parabolic peak;
+- `passivity_observer` (Hannaford & Ryu 2002): the energy that flowed in at the hand port,
+  E[n] = Σ F·Δy (N·mm = mJ, trapezoidal), from the contact on. A passive wall never gives
+  back more than it took, so the running minimum of E stays at or above zero (less a
+  tolerance for the force noise and the encoder's counts).
+
+Predicted (`LoopModel`, `HandModel`): the sampled-data loop of the co-actuation wall. The
+admittance law x[n] = (B/T·x[n-1] + F[n])/(K + B/T) runs at the command period T; its
+output is held (ZOH) and reaches the USM's T(s) after its delay; the constraint pushes the
+link (mass J/r² plus the hand's) through the stiff contact; the force sensor reads the grip,
+F = -k_h·y - b_h·dy/dt about the operating point, one sample period old when the law reads
+it. The continuous part with its whole delay is discretised exactly (coactbench.lti, a
+fractional delay included), the loop is closed with python-control (imported in the
+function: it is slow to import) and its poles say whether a point is stable; the boundary
+K_min(B) is where the largest pole modulus crosses 1 (bisection in log K). What the model
+leaves out (stated in decision 0013): the USM rotor's stick-slip, the Coulomb friction (it
+acts on the link, not on the measured force while the contact holds), loss of contact and
+the USM's slip (the nonlinearities that bound an unstable point's oscillation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import lti
+
+
+# ---- measured ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Oscillation:
+    """The force's oscillation in a hold window."""
+
+    amplitude_n: float  # sqrt(2) x rms about the linear trend, last half of the window
+    first_amplitude_n: float  # the same over the first half
+    link_amplitude_mm: float  # the link's (at the tip), last half
+    frequency_hz: float | None  # the dominant frequency above the floor (None: too short a window)
+
+    @property
+    def growth_ratio(self) -> float:
+        return self.amplitude_n / self.first_amplitude_n if self.first_amplitude_n > 0 else math.inf
+
+
+def _detrended(y: np.ndarray) -> np.ndarray:
+    if y.size < 3:
+        return y - np.mean(y) if y.size else y
+    x = np.arange(y.size, dtype=float)
+    return y - np.polyval(np.polyfit(x, y, 1), x)
+
+
+def band_limited(y: np.ndarray, sample_hz: float, band_hz: tuple[float, float]) -> np.ndarray:
+    """y about its linear trend with only the frequencies within band_hz kept (an FFT mask)."""
+    y = _detrended(np.asarray(y, float))
+    if y.size < 8:
+        return y
+    spectrum = np.fft.rfft(y)
+    freqs = np.fft.rfftfreq(y.size, 1.0 / sample_hz)
+    spectrum[(freqs < band_hz[0]) | (freqs > band_hz[1])] = 0.0
+    return np.fft.irfft(spectrum, y.size)
+
+
+def _amplitude(y: np.ndarray, sample_hz: float, band_hz: tuple[float, float]) -> float:
+    return float(math.sqrt(2.0) * np.std(band_limited(y, sample_hz, band_hz))) if y.size >= 8 else 0.0
+
+
+def dominant_frequency_hz(y: np.ndarray, sample_hz: float, band_hz: tuple[float, float]) -> float | None:
+    """The largest spectral peak within band_hz (Hann window, 8x zero padding, parabolic peak on log |Y|)."""
+    if y.size < 8:
+        return None
+    w = _detrended(np.asarray(y, float)) * np.hanning(y.size)
+    n = 8 * y.size
+    mag = np.abs(np.fft.rfft(w, n))
+    freqs = np.fft.rfftfreq(n, 1.0 / sample_hz)
+    band = np.nonzero((freqs >= band_hz[0]) & (freqs <= band_hz[1]))[0]
+    if band.size < 3:
+        return None
+    i = int(band[np.argmax(mag[band])])
+    if 0 < i < mag.size - 1:
+        a, b, c = np.log(mag[i - 1 : i + 2] + 1e-300)
+        curvature = a - 2 * b + c
+        shift = 0.5 * (a - c) / curvature if curvature < 0 else 0.0
+        return float((i + shift) * sample_hz / n)
+    return float(freqs[i])
+
+
+def oscillation(
+    hold_force_n: np.ndarray,
+    hold_position_mm: np.ndarray,
+    contact_force_n: np.ndarray,
+    sample_hz: float,
+    band_hz: tuple[float, float],
+) -> Oscillation:
+    """The oscillation within band_hz: amplitudes over the hold's halves, the frequency over the whole contact.
+
+    The band leaves out the operator's own slow motion below it and, above it, the stiff
+    contact's ringing, which the command loop (its Nyquist frequency is the band's top) cannot drive.
+    """
+    f, y = np.asarray(hold_force_n, float), np.asarray(hold_position_mm, float)
+    half = f.size // 2
+    return Oscillation(
+        _amplitude(f[half:], sample_hz, band_hz),
+        _amplitude(f[:half], sample_hz, band_hz),
+        _amplitude(y[half:], sample_hz, band_hz),
+        dominant_frequency_hz(contact_force_n, sample_hz, band_hz),
+    )
+
+
+def passivity_observer(force_n: np.ndarray, position_mm: np.ndarray) -> np.ndarray:
+    """E[n], the energy (mJ) that flowed in at the hand port up to sample n: Σ (F[i]+F[i-1])/2·(y[i]-y[i-1]).
+
+    Force positive into the wall, position positive into the wall, from the contact on.
+    """
+    f, y = np.asarray(force_n, float), np.asarray(position_mm, float)
+    if f.size < 2:
+        return np.zeros(f.size)
+    steps = 0.5 * (f[1:] + f[:-1]) * np.diff(y)
+    return np.concatenate(([0.0], np.cumsum(steps)))
+
+
+# ---- the grid's boundary -------------------------------------------------------------------
+@dataclass(frozen=True)
+class BoundaryPoint:
+    """K_min at one damping: the smallest stable K above every unstable one on the grid."""
+
+    damping_n_s_per_m: float
+    min_stable_k_n_per_mm: float | None  # None: no K on the grid is stable
+    max_unstable_k_n_per_mm: float | None  # None: every K on the grid is stable
+    frequency_hz: float | None = None  # the oscillation at the largest unstable K
+
+    @property
+    def estimate_n_per_mm(self) -> float | None:
+        """The boundary between the bracketing grid points (geometric mean); None if not bracketed."""
+        if self.min_stable_k_n_per_mm is None or self.max_unstable_k_n_per_mm is None:
+            return None
+        return math.sqrt(self.min_stable_k_n_per_mm * self.max_unstable_k_n_per_mm)
+
+
+def grid_boundary(
+    damping_n_s_per_m: float,
+    stiffness_n_per_mm: Sequence[float],
+    stable: Sequence[bool],
+    frequency_hz: Sequence[float | None],
+) -> BoundaryPoint:
+    """The measured boundary along one damping's K values (in increasing order)."""
+    unstable = [i for i, ok in enumerate(stable) if not ok]
+    top = max(unstable) if unstable else None
+    above = [i for i, ok in enumerate(stable) if ok and (top is None or i > top)]
+    return BoundaryPoint(
+        damping_n_s_per_m,
+        stiffness_n_per_mm[above[0]] if above else None,
+        stiffness_n_per_mm[top] if top is not None else None,
+        frequency_hz[top] if top is not None else None,
+    )
+
+
+# ---- predicted -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class HandModel:
+    """The grip at the tip."""
+
+    mass_kg: float
+    stiffness_n_per_mm: float
+    damping_n_s_per_m: float
+
+
+@dataclass(frozen=True)
+class LoopModel:
+    """The continuous part of the wall's loop, in tip units (m, N, kg), and its sampling."""
+
+    plant_num: tuple[float, ...]  # the USM + driver T(s), constraint angle per setpoint angle
+    plant_den: tuple[float, ...]
+    plant_delay_s: float
+    command_period_s: float  # T: the admittance law's period and the setpoint's hold
+    measurement_delay_s: float  # how old the force is when the law reads it (one sample period)
+    link_mass_kg: float  # J/r²
+    viscous_n_s_per_m: float
+    contact_stiffness_n_per_m: float
+    contact_damping_n_s_per_m: float
+
+    def with_delay(self, plant_delay_s: float) -> LoopModel:
+        from dataclasses import replace
+
+        return replace(self, plant_delay_s=plant_delay_s)
+
+
+def continuous_model(loop: LoopModel, hand: HandModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A, B, C) from the delayed, held setpoint (m at the tip) to the force deviation (N).
+
+    State: the plant's companion state, then the link's position and speed. The plant's
+    output c drives the link through the contact spring and damper (so dc/dt enters too).
+    """
+    num = np.asarray(loop.plant_num, float) / loop.plant_den[0]
+    den = np.asarray(loop.plant_den, float) / loop.plant_den[0]
+    n = den.size - 1
+    num = np.concatenate((np.zeros(n + 1 - num.size), num))
+    if abs(num[0]) > 0:
+        raise ValueError("the USM model must be strictly proper")
+    a_p = np.zeros((n, n))
+    a_p[0, :] = -den[1:]
+    a_p[1:, :-1] = np.eye(n - 1)
+    b_p = np.zeros(n)
+    b_p[0] = 1.0
+    c_p = num[1:]
+    m = loop.link_mass_kg + hand.mass_kg
+    k_h, b_h = hand.stiffness_n_per_mm * 1000.0, hand.damping_n_s_per_m
+    k_c, b_c = loop.contact_stiffness_n_per_m, loop.contact_damping_n_s_per_m
+    a = np.zeros((n + 2, n + 2))
+    b = np.zeros(n + 2)
+    a[:n, :n], b[:n] = a_p, b_p
+    a[n, n + 1] = 1.0
+    # m·dv/dt = -(k_h + k_c)·y - (b_h + b_v + b_c)·v + k_c·c + b_c·dc/dt, dc/dt = c_p·(A_p x + B_p u)
+    a[n + 1, :n] = (k_c * c_p + b_c * (c_p @ a_p)) / m
+    a[n + 1, n] = -(k_h + k_c) / m
+    a[n + 1, n + 1] = -(b_h + loop.viscous_n_s_per_m + b_c) / m
+    b[n + 1] = b_c * float(c_p @ b_p) / m
+    c = np.zeros(n + 2)
+    c[n], c[n + 1] = -k_h, -b_h
+    return a, b, c
+
+
+def discrete_loop(loop: LoopModel, hand: HandModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The open loop at the command period: z-domain (Φ, Γ, C) from u[k] to F[k], the delay as extra states.
+
+    x[k+1] = Φx[k] + Γ₀u[k-d] + Γ₁u[k-d-1] (coactbench.lti.zoh_delayed, exact for any delay),
+    with u[k-1] ... u[k-d-1] appended to the state.
+    """
+    a, b, c = continuous_model(loop, hand)
+    delay_s = loop.plant_delay_s + loop.measurement_delay_s
+    dz = lti.zoh_delayed(a, b[:, None], loop.command_period_s, delay_s)
+    nx, lags = a.shape[0], dz.whole_samples + 1  # u[k-1] ... u[k-d-1]
+    phi = np.zeros((nx + lags, nx + lags))
+    gamma = np.zeros(nx + lags)
+    phi[:nx, :nx] = dz.phi
+    g0, g1 = dz.gamma0[:, 0], dz.gamma1[:, 0]
+    # u[k-d] is the input itself when d = 0, else the lag state d-1; u[k-d-1] is the lag state d
+    if dz.whole_samples == 0:
+        gamma[:nx] = g0
+    else:
+        phi[:nx, nx + dz.whole_samples - 1] = g0
+    phi[:nx, nx + dz.whole_samples] = g1
+    gamma[nx] = 1.0  # the newest lag is this u
+    for j in range(1, lags):
+        phi[nx + j, nx + j - 1] = 1.0
+    c_out = np.concatenate((c, np.zeros(lags)))
+    return phi, gamma, c_out
+
+
+def admittance_filter(
+    stiffness_n_per_mm: float, damping_n_s_per_m: float, period_s: float
+) -> tuple[list[float], list[float]]:
+    """x/F of the backward-Euler admittance in z: z / ((K + B/T)·z - B/T), as (num, den) in m/N."""
+    k, b = stiffness_n_per_mm * 1000.0, damping_n_s_per_m / period_s
+    return [1.0, 0.0], [k + b, -b]
+
+
+def closed_loop_poles(
+    loop: LoopModel, hand: HandModel, stiffness_n_per_mm: float, damping_n_s_per_m: float
+) -> np.ndarray:
+    """The poles of the sampled-data wall loop, closed with python-control (positive feedback of F)."""
+    import control
+
+    phi, gamma, c = discrete_loop(loop, hand)
+    t = loop.command_period_s
+    plant = control.ss(phi, gamma[:, None], c[None, :], np.zeros((1, 1)), t)
+    law = control.tf(*admittance_filter(stiffness_n_per_mm, damping_n_s_per_m, t), t)
+    # F is the force with which the hand pushes into the wall: more push moves the stop out (u = +x)
+    closed = control.feedback(plant, law, sign=+1)
+    return np.asarray(control.poles(closed), dtype=complex)
+
+
+@dataclass(frozen=True)
+class PolesVerdict:
+    stable: bool
+    spectral_radius: float
+    frequency_hz: float  # the frequency of the pole of largest modulus
+    growth_per_s: float  # ln|p|/T of that pole (> 0: grows)
+
+
+def poles_verdict(poles: np.ndarray, period_s: float) -> PolesVerdict:
+    i = int(np.argmax(np.abs(poles)))
+    p = poles[i]
+    radius = float(abs(p))
+    return PolesVerdict(
+        radius < 1.0, radius, abs(float(np.angle(p))) / (2 * math.pi * period_s), math.log(radius) / period_s
+    )
+
+
+@dataclass(frozen=True)
+class PredictedBoundary:
+    damping_n_s_per_m: float
+    min_stable_k_n_per_mm: float | None  # None: unstable over the whole range searched
+    frequency_hz: float | None  # the loop's oscillation at the boundary
+    below_range: bool = False  # stable down to the range's low end: K_min is below it
+
+
+def predicted_boundary(
+    loop: LoopModel,
+    hand: HandModel,
+    damping_n_s_per_m: float,
+    k_range_n_per_mm: tuple[float, float],
+    *,
+    rtol: float = 1e-4,
+) -> PredictedBoundary:
+    """K_min(B): bisection in log K of the largest pole modulus crossing 1 within the range."""
+    t = loop.command_period_s
+
+    def verdict(k: float) -> PolesVerdict:
+        return poles_verdict(closed_loop_poles(loop, hand, k, damping_n_s_per_m), t)
+
+    lo, hi = k_range_n_per_mm
+    v_lo, v_hi = verdict(lo), verdict(hi)
+    if v_lo.stable:
+        return PredictedBoundary(damping_n_s_per_m, lo, None, below_range=True)
+    if not v_hi.stable:
+        return PredictedBoundary(damping_n_s_per_m, None, None)
+    while hi / lo > 1 + rtol:
+        mid = math.sqrt(lo * hi)
+        if verdict(mid).stable:
+            hi = mid
+        else:
+            lo = mid
+    return PredictedBoundary(damping_n_s_per_m, hi, verdict(lo).frequency_hz)
