@@ -124,10 +124,10 @@ class Mls(Kind):
             "|correlation| over its bound for 99 % confidence as a whole; at most 1 passes (limit it with max: 1)",
         ),
         ResultSpec(
-            "residual_autocorrelation_worst", "", "the largest |normalised autocorrelation| of the residual, lags 1..25"
+            "residual_autocorr_worst", "", "the largest |normalised autocorrelation| of the residual, lags 1..25"
         ),
         ResultSpec(
-            "residual_cross_correlation_worst",
+            "residual_crosscorr_worst",
             "",
             "the largest |normalised cross-correlation| of the input and the residual, lags -25..25",
         ),
@@ -420,8 +420,8 @@ def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
     n_validation = u.size - est.n_estimation
     names = (
         "residual_test",
-        "residual_autocorrelation_worst",
-        "residual_cross_correlation_worst",
+        "residual_autocorr_worst",
+        "residual_crosscorr_worst",
         "residual_worst_lag",
         "residual_autocorrelation",
         "residual_cross_correlation",
@@ -433,8 +433,8 @@ def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
     worst = rt.worst
     results = {
         "residual_test": Result(rt.statistic, ""),
-        "residual_autocorrelation_worst": Result(abs(rt.worst_autocorrelation.value), ""),
-        "residual_cross_correlation_worst": Result(abs(rt.worst_cross_correlation.value), ""),
+        "residual_autocorr_worst": Result(abs(rt.worst_autocorrelation.value), ""),
+        "residual_crosscorr_worst": Result(abs(rt.worst_cross_correlation.value), ""),
         "residual_worst_lag": Result(
             {
                 "correlation": worst.correlation,

@@ -112,7 +112,7 @@ def test_a_dead_band_fails_with_a_warning_that_names_the_test_and_widens_nothing
     worst = r["residual_worst_lag"].value
     assert r["residual_test"].value > 1.0 and worst["passed"] is False
     assert r["residual_test"].value == pytest.approx(abs(worst["value"]) / worst["bound"])
-    assert r["residual_autocorrelation_worst"].value == pytest.approx(abs(worst["value"]))
+    assert r["residual_autocorr_worst"].value == pytest.approx(abs(worst["value"]))
     (warning,) = [w for w in analysis.warnings if "residual tests" in w]
     assert "not adequate" in warning and "assume white residuals" in warning and "widens" in warning
     assert f"{worst['correlation']} at lag {worst['lag']:+d}: {worst['value']:+.4f}" in warning
@@ -130,9 +130,7 @@ def test_a_protocol_can_limit_the_residual_test(paper_rig):
     assert "residual_test" in loaded.model.limits
     assert judge(_analysed(DEAD_BAND_DEG)[1].results, loaded.model.limits)["residual_test"].outcome == "fail"
     assert judge(_analysed(0.0)[1].results, loaded.model.limits)["residual_test"].outcome == "pass"
-    assert {"residual_test", "residual_autocorrelation_worst", "residual_cross_correlation_worst"} <= set(
-        loaded.kind.limitable
-    )
+    assert {"residual_test", "residual_autocorr_worst", "residual_crosscorr_worst"} <= set(loaded.kind.limitable)
     assert "selected_structure" not in loaded.kind.limitable
 
 

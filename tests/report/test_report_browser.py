@@ -11,8 +11,8 @@ pytestmark = pytest.mark.skipif(
     reason="Chromium is not installed (apt-get install chromium; .ci/run installs it): the browser checks cannot run",
 )
 
-# figures per kind the report must draw (Fig. 3-9)
-FIGURES = {"run1": 2, "run2": 3, "run3": 2, "run4": 2, "run5": 2}
+# figures per kind the report must draw (Fig. 3-9; the mls run adds its residual tests, decision 0011)
+FIGURES = {"run1": 2, "run2": 4, "run3": 2, "run4": 2, "run5": 2}
 
 
 def test_the_harness_sees_console_errors_and_requests(tmp_path):

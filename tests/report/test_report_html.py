@@ -27,7 +27,7 @@ def test_five_run_report_is_one_small_self_contained_file(five_run_report):
     size = five_run_report["path"].stat().st_size
     print(f"\nfive-run report: {size} bytes, written in {five_run_report['seconds']:.2f} s")
     assert size < 3_000_000
-    assert page.count("<svg") == 11 and page.count("</svg>") == 11
+    assert page.count("<svg") == 12 and page.count("</svg>") == 12
     # nothing to fetch: no script, no stylesheet or image links, no remote URL outside the SVG namespaces
     assert "<script" not in page and "<link" not in page and "@import" not in page and "<img" not in page
     assert not re.search(r'\b(src|href)="(?!#)', page.replace('xmlns:xlink="http://www.w3.org/1999/xlink"', ""))
