@@ -3,7 +3,8 @@
 Modules: signals (MLS design), sysid (transfer-function estimation, the non-parametric
 frequency response; the model's own rules are coactbench.lti, the only project module the
 analysis imports), step (step metrics), clearance (Eq. 5-9 model and the sweep fit), backdrive
-(free-space force), stiffness (virtual wall, Eq. 11), inertia (Table I).
+(free-space force), stiffness (virtual wall, Eq. 11), inertia (Table I), validation (the
+residual tests of an identified model and the choice of its structure, decision 0011).
 
 The names below are imported on first use, so `import coactbench.analysis` stays cheap
 (scipy is only loaded when an analysis is actually run).
@@ -27,6 +28,11 @@ _EXPORTS = {
     "cutoff_hz": "sysid",
     "TfEstimate": "sysid",
     "FrequencyResponse": "sysid",
+    "residual_test": "validation",
+    "model_residual_test": "validation",
+    "compare_structures": "validation",
+    "ResidualTest": "validation",
+    "StructureSelection": "validation",
     "step_metrics": "step",
     "StepAnalysis": "step",
     "StepMetrics": "step",

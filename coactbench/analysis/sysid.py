@@ -391,6 +391,13 @@ def _check_estimation_part(u0_est: np.ndarray, n_parameters: int, delay_s: float
         raise ValueError(f"delay_max_s must be >= 0, got {delay_max_s}")
 
 
+def _check_starts(rest_deg: float | None, delay_start_s: float | None, delay_max_s: float) -> None:
+    if rest_deg is not None and not math.isfinite(rest_deg):
+        raise ValueError(f"rest_deg must be finite, got {rest_deg}")
+    if delay_start_s is not None and not 0.0 <= delay_start_s <= delay_max_s:
+        raise ValueError(f"delay_start_s must be within [0, {delay_max_s:g}] s, got {delay_start_s}")
+
+
 def _delay_profile(
     search: _Problem, delay_s: float | None, delay_max_s: float
 ) -> list[tuple[float, float, tuple[np.ndarray, np.ndarray] | None]]:
@@ -563,8 +570,7 @@ def estimate_tf(
     u = np.asarray(u, dtype=float)
     y = np.asarray(y, dtype=float)
     _check_record(u, y, sample_period_s, estimation_fraction, n_poles, n_zeros)
-    if rest_deg is not None and not math.isfinite(rest_deg):
-        raise ValueError(f"rest_deg must be finite, got {rest_deg}")
+    _check_starts(rest_deg, delay_start_s, delay_max_s)
     ts = sample_period_s
     offset = float(y[0]) if rest_deg is None else float(rest_deg)
     u0 = u - offset
@@ -578,8 +584,6 @@ def estimate_tf(
         if n_est <= _SEARCH_SAMPLES
         else _Problem(u0[:_SEARCH_SAMPLES], y0[:_SEARCH_SAMPLES], ts, n_poles, n_zeros)
     )
-    if delay_start_s is not None and not 0.0 <= delay_start_s <= delay_max_s:
-        raise ValueError(f"delay_start_s must be within [0, {delay_max_s:g}] s, got {delay_start_s}")
     profile = _delay_profile(search, delay_start_s if delay_s is None else delay_s, delay_max_s)
     bounds = None if delay_s is not None else (0.0, delay_max_s)
     theta, delay, resid, jac = _refine_best(search, problem, profile, bounds)
