@@ -213,9 +213,11 @@ def _sweep_results(loaded: LoadedProtocol, rig: Rig, points: list[dict[str, Any]
 class _Tally:
     def __init__(self, total: int, progress: ProgressFn | None):
         self.total, self.done, self.failed, self.progress = total, 0, 0, progress
+        self.last: tuple[int, int] | None = None  # only changes are shown
 
     def show(self, running: int) -> None:
-        if self.progress is not None:
+        if self.progress is not None and (self.done, running) != self.last:
+            self.last = (self.done, running)
             left = self.total - self.done - running
             self.progress(SweepProgress(self.done, running, max(left, 0), self.failed))
 
@@ -292,7 +294,8 @@ def _on_pool(jobs, n_workers: int, summary, tally, stops) -> tuple[str, str]:
         def cancel(pending):
             return {f for f in pending if not f.cancel()}
 
-        return _drain(futures, summary, tally, stops, wait, lambda p: sum(1 for f in p if f.running()), cancel)
+        # the executor hands a worker its next point early: "running" is at most one per worker
+        return _drain(futures, summary, tally, stops, wait, lambda p: min(n_workers, len(p)), cancel)
 
 
 def _on_dask(jobs, scheduler: str, summary, tally, stops) -> tuple[str, str]:

@@ -47,7 +47,7 @@ def test_arbitrary_text(text):
 @given(
     st.sampled_from(sorted(EXAMPLE)),
     values,
-    st.sampled_from(["step", "mls", "free_space", "clearance_sweep", "virtual_wall", "multisine"]),
+    st.sampled_from(["step", "mls", "free_space", "clearance_sweep", "virtual_wall", "multisine", "z_width"]),
 )
 def test_an_example_with_one_key_changed(key, value, kind):
     data = dict(EXAMPLE, kind=kind)

@@ -85,6 +85,8 @@ def dominant_frequency_hz(y: np.ndarray, sample_hz: float, band_hz: tuple[float,
     if band.size < 3:
         return None
     i = int(band[np.argmax(mag[band])])
+    if i in (band[0], band[-1]):
+        return None  # the largest content lies at the band's edge: no peak within it
     if 0 < i < mag.size - 1:
         a, b, c = np.log(mag[i - 1 : i + 2] + 1e-300)
         curvature = a - 2 * b + c

@@ -40,8 +40,14 @@ def run(
     quiet: bool = typer.Option(
         False, "--quiet", "-q", help="No progress bar; on the real rig, no operator instructions and no Enter to start."
     ),
+    workers: int | None = typer.Option(
+        None, "--workers", min=1, metavar="N", help="A sweep's simulated points on N processes (default: one per core)."
+    ),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", metavar="ADDRESS", help="Run a sweep's simulated points on this Dask cluster instead."
+    ),
 ) -> None:
-    """Run PROTOCOL.yaml and write runs/<UTC>_<name>.h5 (its path is printed)."""
+    """Run PROTOCOL.yaml and write runs/<UTC>_<name>.h5 (its path is printed); a sweep (z_width) writes a folder."""
     if device not in ("sim", "serial"):
         raise InputError(f"--device: {device!r} is not a device; use sim or serial")
     rig = load_rig(rig_file)
@@ -59,6 +65,11 @@ def run(
         _print_plan(loaded, rig)
         return
     path = out_file if out_file is not None else out_dir / run_file_name(p.name, datetime.now(UTC))
+    if loaded.kind.points(p):
+        _run_sweep(loaded, rig, path.with_suffix(""), device, seed, workers, scheduler, quiet, err)
+        return
+    if workers is not None or scheduler is not None:
+        raise InputError(f"--workers/--scheduler: {p.kind} is one run, not a sweep")
     if path.exists():
         raise InputError(f"{path}: the run file already exists; run files are never overwritten")
     duration_s = loaded.schedule.duration_s
@@ -97,6 +108,87 @@ def run(
     if result.reason and not quiet:
         Console(stderr=True, highlight=False).print(f"note: {result.reason}", markup=False)
     console.print(f"{result.path}", markup=False)
+
+
+def _run_sweep(
+    loaded, rig, folder: Path, device: str, seed: int, workers, scheduler, quiet: bool, err: Console
+) -> None:
+    """A sweep: its points on a pool, a Dask cluster or (the real rig) in order with a prompt before each."""
+    from ..errors import DeviceError
+    from ..sweep import SweepProgress, run_sweep
+
+    n = len(loaded.kind.points(loaded.model) or [])
+
+    def prompt(point, total: int) -> bool:
+        if quiet or not sys.stdin.isatty():
+            return True
+        err.print(f"point {point.index + 1}/{total}: {point.label}", markup=False)
+        if loaded.model.operator.instructions:
+            err.print(f"operator: {loaded.model.operator.instructions}", markup=False)
+        return wait_for_enter(err, "Press Enter to run it (Ctrl-C stops the sweep) ")
+
+    show = not quiet and console.is_terminal and device != "serial"
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[counts]}"),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+        disable=not show,
+    ) as bar:
+        task = bar.add_task(loaded.model.name, total=n, counts="")
+
+        def progress(at: SweepProgress) -> None:
+            counts = f"{at.done} done, {at.running} running, {at.left} left" + (
+                f", {at.failed} failed" if at.failed else ""
+            )
+            bar.update(task, completed=at.done, counts=counts)
+            if not show and not quiet:
+                err.print(f"sweep: {counts}", markup=False)
+
+        result = run_sweep(
+            loaded,
+            rig,
+            folder,
+            seed=seed,
+            device=device,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            prompt=prompt if device == "serial" else None,
+        )
+    console.print(f"{result.folder}", markup=False)
+    if result.status == "interrupted":
+        raise Interrupted(f"sweep stopped: {result.reason}; finished points kept in {result.folder}")
+    if result.status != "complete":
+        raise DeviceError(f"sweep {result.status}: {result.reason}; finished points kept in {result.folder}")
+    if not quiet:
+        _print_sweep(result.results)
+
+
+def _print_sweep(results: dict) -> None:
+    from rich.table import Table
+
+    rows = (results.get("boundary") or {}).get("value") or []
+    table = Table(title="Z-width boundary: min stable K (N/mm)")
+    for col in ("grip", "B (N·s/m)", "measured", "predicted", "agreement", "f measured (Hz)", "f predicted (Hz)"):
+        table.add_column(col)
+
+    def num(v, fmt="{:.3g}"):
+        return "-" if v is None else fmt.format(v)
+
+    for r in rows:
+        table.add_row(
+            r["grip"],
+            num(r["damping_n_s_per_m"]),
+            num(r["measured_boundary_k_n_per_mm"]),
+            num(r["predicted_min_stable_k_n_per_mm"]),
+            num(r["agreement_percent"], "{:+.1f} %"),
+            num(r["measured_frequency_hz"]),
+            num(r["predicted_frequency_hz"]),
+        )
+    console.print(table)
 
 
 def _brief_operator(p, duration_s: float, devices, err: Console) -> None:

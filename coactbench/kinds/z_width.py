@@ -44,6 +44,7 @@ from .virtual_wall import WallHand
 
 RELEASE_S = 0.3  # the hand lets go over this long at the end of each point
 CONTACT_SETTLE_S = 0.05  # the impact's own ringing (the contact spring) is left out of the oscillation measure
+ONSET_S = 0.3  # the oscillation's frequency is measured over this long from the contact's start
 SETTLE_AFTER_PRESS_S = 0.2  # the force is judged held from this long after the press
 
 
@@ -79,7 +80,7 @@ class Criteria(StrictModel):
     growth_ratio: float = Field(3.0, gt=1)
     floor_amplitude_n: float = Field(0.03, gt=0)
     # oscillations slower than this are the operator's own motion, not the loop's
-    min_frequency_hz: float = Field(2.0, gt=0)
+    min_frequency_hz: float = Field(5.0, gt=0)
     # the passivity observer's running minimum may dip this far below zero (force noise x encoder counts)
     energy_tolerance_mj: float = Field(0.05, ge=0)
 
@@ -309,7 +310,10 @@ def analyze_point(run: Any, model: ZWidthProtocol, rig: Any) -> Analyzed:
     pos_mm = model.sign * np.radians(s["link"]) * rig.geometry.link_radius_m * 1000.0
     w = _window(run, model, rig)
     band = (crit.min_frequency_hz, 0.55 * model.command_hz)  # the loop's poles lie below its Nyquist frequency
-    osc = oscillation(force[w.hold], pos_mm[w.hold], force[w.pressed], model.sample_hz, band)
+    # the frequency from the oscillation's onset: once it grows past the USM's holding torque, slips and
+    # lost contacts bound it and slow it (decision 0013), and the linear model no longer describes it
+    onset = force[w.pressed.start : min(w.pressed.start + model.ticks(ONSET_S), w.pressed.stop)]
+    osc = oscillation(force[w.hold], pos_mm[w.hold], onset, model.sample_hz, band)
     energy = passivity_observer(force[w.contact :], pos_mm[w.contact :])
     e_min = float(np.min(energy)) if energy.size else 0.0
     why: list[str] = []

@@ -3,7 +3,7 @@
 # sampled-data model's boundary (decision 0013). Each point is its own short run in a sweep folder.
 kind: z_width
 name: z-width
-description: An admittance wall at +2 deg pressed with a light and a firm grip over a K x B grid.
+description: An admittance wall at +2 deg pressed with a light and a firm grip over an 18 x 2 K x B grid (72 points).
 command_hz: 100
 sample_hz: 1000
 settle_s: 0.1
@@ -15,7 +15,7 @@ operator:
   hold_s: 1.5
 wall_deg: 2
 side: positive
-stiffness_n_per_mm: [0.5, 0.8, 1.2, 2.0, 3.0, 4.5]   # K, the wall's virtual stiffness at the tip
+stiffness_n_per_mm: [0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.7, 2.0, 2.4, 2.8, 3.2, 3.6, 4.0, 4.5]  # K at the tip
 damping_n_s_per_m: [0, 3]                            # B, its virtual damping
 grips:                                               # the hand at the tip: it moves the limit
   light: {mass_kg: 0.1, stiffness_n_per_mm: 1.0, damping_n_s_per_m: 1.0}
@@ -25,5 +25,5 @@ criteria:                                            # the verdicts' thresholds
   force_amplitude_n: 0.1        # sustained oscillation: force amplitude in the hold's last half
   growth_ratio: 3.0             # or growing this much over the hold ...
   floor_amplitude_n: 0.03       # ... from above this floor
-  min_frequency_hz: 2.0         # slower is the operator's own motion
+  min_frequency_hz: 5.0         # slower is the operator's own motion
   energy_tolerance_mj: 0.05     # the passivity observer may dip this far below zero

@@ -171,7 +171,7 @@ def test_run_refuses_a_bad_protocol_and_writes_nothing(name, tmp_path, capsys):
 
 def test_examples_validate(capsys):
     files = sorted(EXAMPLES.glob("*.yaml"))
-    assert len(files) == 6
+    assert len(files) == 7
     assert main(["protocol", "validate", *map(str, files)]) == 0
     captured = capsys.readouterr()
     assert captured.err == ""

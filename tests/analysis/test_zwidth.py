@@ -1,0 +1,165 @@
+"""The Z-width measures (oscillation, passivity observer, the grid's boundary) and the predicted loop,
+checked against independent code: a scipy discretisation of the same loop and a direct simulation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from coactbench.analysis.zwidth import (
+    HandModel,
+    LoopModel,
+    closed_loop_poles,
+    continuous_model,
+    dominant_frequency_hz,
+    grid_boundary,
+    oscillation,
+    passivity_observer,
+    poles_verdict,
+    predicted_boundary,
+)
+
+LOOP = LoopModel(
+    plant_num=(179.2, 41386.0),
+    plant_den=(1.0, 240.4, 43170.0),
+    plant_delay_s=0.007,
+    command_period_s=0.01,
+    measurement_delay_s=0.001,
+    link_mass_kg=1693.63e-6 / 0.16**2,
+    viscous_n_s_per_m=0.6,
+    contact_stiffness_n_per_m=2.0e6,
+    contact_damping_n_s_per_m=20.0,
+)
+LIGHT = HandModel(0.1, 1.0, 1.0)
+FIRM = HandModel(0.3, 3.0, 3.0)
+
+
+def test_oscillation_amplitude_growth_and_frequency_of_a_known_signal():
+    fs = 1000.0
+    t = np.arange(0, 1.2, 1 / fs)
+    rng = np.random.default_rng(1)
+    # a 27.3 Hz oscillation of 0.2 N on a slow trend, plus noise: the trend is no oscillation
+    force = 2.0 + 0.3 * t + 0.2 * np.sin(2 * np.pi * 27.3 * t) + rng.normal(0, 0.005, t.size)
+    osc = oscillation(force, force / 3.0, force, fs, (5.0, 55.0))
+    assert osc.amplitude_n == pytest.approx(0.2, rel=0.03)
+    assert osc.growth_ratio == pytest.approx(1.0, abs=0.05)
+    assert osc.frequency_hz == pytest.approx(27.3, rel=0.01)
+    growing = 2.0 + 0.02 * np.exp(3.0 * t) * np.sin(2 * np.pi * 20 * t)
+    assert oscillation(growing, growing, growing, fs, (5.0, 55.0)).growth_ratio > 5
+
+
+def test_no_peak_in_the_band_is_no_frequency():
+    t = np.arange(0, 1.0, 1e-3)
+    assert dominant_frequency_hz(np.sin(2 * np.pi * 1.0 * t) * t, 1000.0, (5.0, 55.0)) is None
+
+
+def test_passivity_observer_of_a_spring_and_of_an_energy_source():
+    t = np.linspace(0, 1, 2001)
+    y = 1.0 - np.cos(2 * np.pi * t)  # in and out again (mm)
+    spring = passivity_observer(2.0 * y, y)  # F = k·y: stores and returns the energy
+    assert spring.min() >= -1e-9 and spring.max() == pytest.approx(4.0, rel=1e-3)  # ½·k·y²: k=2, y=2
+    assert spring[-1] == pytest.approx(0.0, abs=1e-6)
+    # a force leading the motion pushes the hand out: energy flows out at the port
+    v = np.gradient(y, t)
+    source = passivity_observer(-0.5 * v, y)
+    assert source.min() < -0.1
+
+
+def test_grid_boundary_brackets():
+    b = grid_boundary(0.0, [0.5, 1.0, 2.0, 4.0], [False, False, True, True], [30.0, 28.0, None, None])
+    assert (b.max_unstable_k_n_per_mm, b.min_stable_k_n_per_mm, b.frequency_hz) == (1.0, 2.0, 28.0)
+    assert b.estimate_n_per_mm == pytest.approx(math.sqrt(2.0))
+    # a stable point below an unstable one does not count: the boundary is above every unstable K
+    b = grid_boundary(0.0, [0.5, 1.0, 2.0], [True, False, True], [None, 30.0, None])
+    assert b.min_stable_k_n_per_mm == 2.0
+    assert grid_boundary(0.0, [1.0, 2.0], [True, True], [None, None]).estimate_n_per_mm is None
+
+
+def _poles_by_scipy(loop: LoopModel, hand: HandModel, k_n_per_mm: float, b_n_s_per_m: float, sub: int = 10):
+    """The same loop discretised independently: scipy's ZOH at T/sub, the delay as whole sub-steps of a
+    shift register, the law at each command tick; the period's map built column by column, its eigenvalues."""
+    a, b, c = continuous_model(loop, hand)
+    h = loop.command_period_s / sub
+    phi, gam, *_ = signal.cont2discrete((a, b[:, None], c[None, :], np.zeros((1, 1))), h, method="zoh")
+    delay = int(round((loop.plant_delay_s + loop.measurement_delay_s) / h))
+    n = a.shape[0]
+    kk, bt = k_n_per_mm * 1000.0, b_n_s_per_m / loop.command_period_s
+
+    def one_period(state: np.ndarray) -> np.ndarray:
+        x, hist, x_adm = state[:n].copy(), list(state[n : n + delay]), state[-1]
+        x_adm = (bt * x_adm + float(c @ x)) / (kk + bt)  # F = c·x at the tick (its age is in the delay)
+        for _ in range(sub):
+            hist = [x_adm, *hist]  # this sub-step's (held) input ...
+            x = phi @ x + gam[:, 0] * hist[delay]  # ... and the one the plant sees, `delay` sub-steps old
+            hist = hist[:delay]
+        return np.concatenate((x, hist, [x_adm]))
+
+    size = n + delay + 1
+    period = np.column_stack([one_period(np.eye(size)[:, j]) for j in range(size)])
+    return np.linalg.eigvals(period)
+
+
+@pytest.mark.parametrize("delay_s", [0.007, 0.014])
+@pytest.mark.parametrize(("hand", "k", "b"), [(LIGHT, 0.8, 0.0), (LIGHT, 2.0, 3.0), (FIRM, 3.0, 0.0)])
+def test_the_closed_loop_poles_match_an_independent_discretisation(delay_s, hand, k, b):
+    loop = LOOP.with_delay(delay_s)
+    ours = poles_verdict(closed_loop_poles(loop, hand, k, b), loop.command_period_s)
+    theirs = _poles_by_scipy(loop, hand, k, b)
+    assert ours.spectral_radius == pytest.approx(float(np.max(np.abs(theirs))), rel=1e-6)
+    dominant = theirs[np.argmax(np.abs(theirs))]
+    assert ours.frequency_hz == pytest.approx(abs(np.angle(dominant)) / (2 * np.pi * 0.01), rel=1e-6)
+
+
+def _simulated_growth_per_s(loop: LoopModel, hand: HandModel, k_n_per_mm: float, b_n_s_per_m: float) -> float:
+    """A direct simulation of the sampled-data loop (fine steps of the continuous part, the law at
+    each command tick on a force as old as the model says): the decay or growth of an initial push."""
+    from scipy.linalg import expm
+
+    a, b, c = continuous_model(loop, hand)
+    dt, t_cmd = 1e-4, loop.command_period_s
+    n_cmd, delay = int(round(t_cmd / dt)), int(round((loop.plant_delay_s + loop.measurement_delay_s) / dt))
+    # each fine step exact for its held input (explicit Euler would pump the stiff contact's mode)
+    m = np.zeros((a.shape[0] + 1, a.shape[0] + 1))
+    m[:-1, :-1], m[:-1, -1] = a, b
+    e = expm(m * dt)
+    ad, bd = e[:-1, :-1], e[:-1, -1]
+    x = np.zeros(a.shape[0])
+    x[-2] = 1e-4  # the link pushed in by 0.1 mm
+    k, bt = k_n_per_mm * 1000.0, b_n_s_per_m / t_cmd
+    history, x_adm, u, peaks = [0.0] * delay, 0.0, 0.0, []
+    for tick in range(60):
+        x_adm = (bt * x_adm + float(c @ x)) / (k + bt)
+        u = x_adm
+        for _ in range(n_cmd):
+            history.append(u)
+            x = ad @ x + bd * history.pop(0)
+        peaks.append(abs(float(c @ x)))
+        del tick
+    early, late = max(peaks[10:30]), max(peaks[40:60])
+    return math.log(late / early) / (30 * t_cmd)
+
+
+@pytest.mark.parametrize(("hand", "k", "b"), [(LIGHT, 0.7, 0.0), (LIGHT, 1.4, 0.0), (FIRM, 2.5, 3.0), (FIRM, 4.5, 3.0)])
+def test_the_poles_say_what_a_direct_simulation_does(hand, k, b):
+    verdict = poles_verdict(closed_loop_poles(LOOP, hand, k, b), LOOP.command_period_s)
+    growth = _simulated_growth_per_s(LOOP, hand, k, b)
+    assert (growth < 0) == verdict.stable
+    assert growth == pytest.approx(verdict.growth_per_s, abs=0.25 * abs(verdict.growth_per_s) + 2.0)
+
+
+def test_the_predicted_boundary_is_where_the_poles_cross_the_unit_circle():
+    pb = predicted_boundary(LOOP, FIRM, 0.0, (0.05, 50.0))
+    assert pb.min_stable_k_n_per_mm is not None and not pb.below_range
+    above = poles_verdict(closed_loop_poles(LOOP, FIRM, pb.min_stable_k_n_per_mm * 1.001, 0.0), 0.01)
+    below = poles_verdict(closed_loop_poles(LOOP, FIRM, pb.min_stable_k_n_per_mm * 0.999, 0.0), 0.01)
+    assert above.stable and not below.stable
+    assert pb.frequency_hz == pytest.approx(below.frequency_hz, rel=1e-3)
+    # damping widens the range; twice the delay narrows it
+    assert predicted_boundary(LOOP, FIRM, 3.0, (0.05, 50.0)).min_stable_k_n_per_mm < pb.min_stable_k_n_per_mm
+    slow = predicted_boundary(LOOP.with_delay(0.014), FIRM, 0.0, (0.05, 50.0))
+    assert slow.min_stable_k_n_per_mm > pb.min_stable_k_n_per_mm
+    # a wall stable down to the range's low end says so
+    assert predicted_boundary(LOOP, LIGHT, 30.0, (0.05, 50.0)).below_range
