@@ -1,0 +1,128 @@
+"""The z_width kind: its protocol, its grid of points, its admittance law with damping, its hand's grip."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from coactbench import kinds
+from coactbench.devices.sim.hand import Hand
+from coactbench.devices.sim.world import World
+from coactbench.errors import InputError
+from coactbench.kinds.virtual_wall import VirtualWallProtocol, WallLaw
+from coactbench.kinds.z_width import ZWidthHand, ZWidthLaw, ZWidthProtocol, point_label
+from coactbench.protocol import load_protocol
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "protocols" / "z_width.yaml"
+
+
+def test_the_example_is_the_packaged_one_and_expands_into_its_grid(paper_rig):
+    assert EXAMPLE.read_text() == (REPO / "coactbench" / "protocols" / "z_width.yaml").read_text()
+    loaded = load_protocol(EXAMPLE, paper_rig.config)
+    model = loaded.model
+    points = kinds.get("z_width").points(model)
+    n = len(model.stiffness_n_per_mm) * len(model.damping_n_s_per_m) * len(model.grips) + (
+        len(model.grips) if model.rigid else 0
+    )
+    assert len(points) == n
+    assert [p.index for p in points] == list(range(n))
+    assert len({p.label for p in points}) == n
+    # a point is a protocol of its own, which does not expand again
+    assert all(kinds.get("z_width").points(p.model) is None for p in points)
+    assert points[0].model.point.stiffness_n_per_mm == model.stiffness_n_per_mm[0]
+
+
+def _write(tmp_path, text: str) -> Path:
+    path = tmp_path / "zw.yaml"
+    path.write_text(text)
+    return path
+
+
+BASE = "kind: z_width\nname: zw\nwall_deg: 2\n"
+
+
+@pytest.mark.parametrize(
+    ("extra", "where", "what"),
+    [
+        ("stiffness_n_per_mm: [2, 1]\n", "4", "increasing order"),
+        ("stiffness_n_per_mm: [1, 0]\n", "4", "stiffness"),
+        ("stiffness_n_per_mm: [1]\noperator: {press_force_n: 5}\n", "5", "what the USM holds"),
+        ("stiffness_n_per_mm: [1]\ngrips: {light: {mass_kg: 0.1, stiffness_n_per_mm: 1}}\n", "5", "damping_n_s_per_m"),
+    ],
+)
+def test_bad_protocols_name_file_line_and_field(tmp_path, paper_rig, extra, where, what):
+    path = _write(tmp_path, BASE + extra)
+    with pytest.raises(InputError) as err:
+        load_protocol(path, paper_rig.config)
+    assert f"{path}:{where}" in str(err.value) and what in str(err.value)
+
+
+def _model(paper_rig, **keys) -> ZWidthProtocol:
+    data = {"kind": "z_width", "name": "zw", "wall_deg": 2.0, "stiffness_n_per_mm": [1.0], **keys}
+    return ZWidthProtocol.model_validate(data)
+
+
+def test_without_damping_the_law_is_the_virtual_walls_admittance(paper_rig):
+    rig = paper_rig.config
+    model = _model(paper_rig, point={"index": 0, "stiffness_n_per_mm": 1.5, "damping_n_s_per_m": 0.0, "grip": "light"})
+    wall = VirtualWallProtocol.model_validate(
+        {"kind": "virtual_wall", "name": "w", "wall_deg": 2.0, "virtual_stiffness_n_per_mm": 1.5}
+    )
+    ours, theirs = ZWidthLaw(model, rig), WallLaw(wall, rig)
+    for force in (0.0, 0.4, 1.7, 2.2):
+        f = (0.0, 0.0, force)
+        assert ours.desired(0, 0.0, 5.0, 0.0, f) == pytest.approx(theirs.desired(0, 0.0, 5.0, 0.0, f), abs=1e-12)
+
+
+def test_with_damping_the_stop_follows_backward_euler(paper_rig):
+    rig = paper_rig.config
+    k, b = 2.0, 10.0
+    model = _model(paper_rig, point={"index": 0, "stiffness_n_per_mm": k, "damping_n_s_per_m": b, "grip": "light"})
+    law = ZWidthLaw(model, rig)
+    t = 1.0 / model.command_hz
+    stop0 = law.stop_deg
+    x_m, force = 0.0, 2.0
+    for _ in range(30):
+        setpoint, _mode = law.desired(0, 0.0, 5.0, 0.0, (0.0, 0.0, force))
+        x_m = (b / t * x_m + force) / (k * 1000.0 + b / t)  # B·dx/dt + K·x = F, implicit
+        assert setpoint - stop0 == pytest.approx(math.degrees(x_m / rig.geometry.link_radius_m), rel=1e-12)
+    # it settles at F/K with the time constant B/K
+    assert x_m == pytest.approx(force / (k * 1000.0), rel=1e-3)
+
+
+def test_a_rigid_point_holds_the_constraint_at_the_wall(paper_rig):
+    rig = paper_rig.config
+    model = _model(paper_rig, point={"index": 0, "stiffness_n_per_mm": None, "damping_n_s_per_m": 0.0, "grip": "light"})
+    law = ZWidthLaw(model, rig)
+    assert law.desired(0, 0.0, 5.0, 0.0, (0.0, 0.0, 3.0))[0] == pytest.approx(2.0 - rig.geometry.max_clearance_deg)
+
+
+def test_the_hand_brings_its_grip_into_the_world_and_takes_it_away(paper_rig):
+    rig = paper_rig.config
+    model = _model(paper_rig)
+    grip = model.grips["firm"]
+    r = rig.geometry.link_radius_m
+    world = World(rig, ZWidthHand(model, grip, r), seed=0)
+    assert world.k_hand == pytest.approx(grip.stiffness_n_per_mm * 1000.0 * r * r)
+    assert world.b_hand == pytest.approx(grip.damping_n_s_per_m * r * r)
+    assert world.inertia == pytest.approx(rig.link_inertia_kg_m2 + grip.mass_kg * r * r)
+    plain = World(rig, Hand(), seed=0)
+    assert plain.k_hand == rig.sim.hand_stiffness_n_per_mm * 1000.0 * r * r
+    assert plain.inertia == rig.link_inertia_kg_m2
+    world.set_enabled(True)
+    world.set_enabled(False)  # the run is over: the hand lets go, its mass with it
+    assert world.inertia == rig.link_inertia_kg_m2
+
+
+def test_point_labels_are_file_names():
+    from coactbench.kinds.z_width import ZWidthPoint
+
+    assert point_label(ZWidthPoint(index=3, stiffness_n_per_mm=0.75, damping_n_s_per_m=2.5, grip="firm")) == (
+        "p003_K0p75_B2p5_firm"
+    )
+    assert point_label(ZWidthPoint(index=12, stiffness_n_per_mm=None, damping_n_s_per_m=0.0, grip="a")) == (
+        "p012_rigid_B0_a"
+    )

@@ -1,0 +1,154 @@
+"""Sweeps (coactbench/sweep.py): a small z_width grid on a real process pool and a real Dask
+LocalCluster (the same seeds give the same files), run in order, stopped, and with a point that fails."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import h5py
+import pytest
+
+from coactbench.cli import main
+from coactbench.errors import InputError
+from coactbench.protocol import protocol_from_text
+from coactbench.storage import read_run
+from coactbench.sweep import SUMMARY, read_summary, run_sweep
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = """\
+kind: z_width
+name: zw-small
+settle_s: 0.05
+wall_deg: 2
+operator: {hold_s: 0.8}
+stiffness_n_per_mm: [0.5, 3.0]
+damping_n_s_per_m: [0]
+grips:
+  light: {mass_kg: 0.1, stiffness_n_per_mm: 1.0, damping_n_s_per_m: 1.0}
+rigid: true
+"""
+
+
+@pytest.fixture(scope="module")
+def small(paper_rig):
+    return protocol_from_text(SMALL, paper_rig.config, "small.yaml")
+
+
+@pytest.fixture(scope="module")
+def pool_sweep(tmp_path_factory, small, paper_rig):
+    seen = []
+    result = run_sweep(
+        small, paper_rig, tmp_path_factory.mktemp("pool") / "zw", seed=7, workers=2, progress=seen.append
+    )
+    return result, seen
+
+
+def _by_label(points):
+    return {p["label"]: p for p in points}
+
+
+def test_a_pool_sweep_writes_a_run_per_point_and_a_summary(pool_sweep):
+    result, seen = pool_sweep
+    assert result.status == "complete", result.reason
+    doc = read_summary(result.folder)
+    assert doc["status"] == "complete" and doc["runner"] == "pool of 2"
+    points = _by_label(doc["points"])
+    assert set(points) == {"p000_K0p5_B0_light", "p001_K3_B0_light", "p002_rigid_B0_light"}
+    for p in points.values():
+        run = read_run(result.folder / p["file"])  # a real HDF5 file, read back with h5py
+        assert run.status == "complete" and run.samples_sha256 == p["samples_sha256"]
+        assert int(run.attrs["seed"]) == 7 + p["index"]
+    # progress: points done, running and left, ending with all done
+    assert seen[-1].done == 3 and seen[-1].running == 0 and seen[-1].left == 0
+    assert all(s.done + s.running + s.left == 3 for s in seen)
+
+
+def test_the_verdicts_and_the_map(pool_sweep):
+    result, _ = pool_sweep
+    points = _by_label(result.points)
+    soft, stiff, rigid = (
+        points[k]["results"] for k in ("p000_K0p5_B0_light", "p001_K3_B0_light", "p002_rigid_B0_light")
+    )
+    assert soft["stable"]["value"] is False and soft["why"]["value"]
+    assert stiff["stable"]["value"] is True and stiff["passive"]["value"] is True
+    assert rigid["stable"]["value"] is True and rigid["passive"]["value"] is True
+    r = result.results
+    assert r["rigid_stable"]["value"] is True and r["rigid_passive"]["value"] is True
+    assert r["smallest_stable_k_n_per_mm"]["value"] == 3.0
+    (row,) = r["boundary"]["value"]
+    assert row["measured_max_unstable_k_n_per_mm"] == 0.5 and row["measured_min_stable_k_n_per_mm"] == 3.0
+    # the model's K_min for this grip (about 1.02 N/mm) lies within the grid's bracket
+    assert row["within_bracket"] is True
+    table = {t["index"]: t for t in r["points"]["value"]}
+    assert table[0]["predicted_stable"] is False and table[1]["predicted_stable"] is True
+
+
+def test_a_dask_cluster_gives_the_pools_files(tmp_path, small, paper_rig, pool_sweep):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        result = run_sweep(small, paper_rig, tmp_path / "zw", seed=7, scheduler=cluster.scheduler_address)
+    assert result.status == "complete", result.reason
+    pool = _by_label(pool_sweep[0].points)
+    for label, p in _by_label(result.points).items():
+        assert p["samples_sha256"] == pool[label]["samples_sha256"]
+        with h5py.File(tmp_path / "zw" / p["file"], "r") as f:
+            assert f.attrs["samples_sha256"] == pool[label]["samples_sha256"]
+        assert p["results"] == pool[label]["results"]
+    assert read_summary(result.folder)["runner"].startswith("dask ")
+
+
+def test_in_order_with_a_point_that_fails(tmp_path, small, paper_rig, monkeypatch):
+    import coactbench.runner as runner
+
+    real = runner.run_protocol
+
+    def flaky(loaded, rig, devices, path, **kw):
+        if loaded.model.point.index == 1:
+            devices.close()
+            raise RuntimeError("the point's board stopped answering")
+        return real(loaded, rig, devices, path, **kw)
+
+    monkeypatch.setattr(runner, "run_protocol", flaky)
+    result = run_sweep(small, paper_rig, tmp_path / "zw", seed=7, workers=1)
+    assert result.status == "failed"
+    assert "point 1 (p001_K3_B0_light) failed" in result.reason and "2 of 3 points done" in result.reason
+    doc = json.loads((tmp_path / "zw" / SUMMARY).read_text())
+    assert doc["status"] == "failed" and doc["reason"] == result.reason
+    statuses = [p["status"] for p in doc["points"]]
+    assert statuses == ["complete", "failed", "pending"]
+    assert (tmp_path / "zw" / doc["points"][0]["file"]).exists()
+
+
+def test_ctrl_c_between_points_keeps_the_finished_ones(tmp_path, small, paper_rig):
+    def progress(at):
+        if at.done == 1 and at.running == 0:
+            os.kill(os.getpid(), signal.SIGINT)  # taken as a request: the sweep stops before the next point
+
+    result = run_sweep(small, paper_rig, tmp_path / "zw", seed=7, workers=1, progress=progress)
+    assert result.status == "interrupted" and "Ctrl-C" in result.reason
+    doc = read_summary(tmp_path / "zw")
+    assert [p["status"] for p in doc["points"]] == ["complete", "pending", "pending"]
+    assert doc["status"] == "interrupted"
+
+
+def test_a_sweep_never_overwrites(tmp_path, small, paper_rig):
+    (tmp_path / "zw").mkdir()
+    with pytest.raises(InputError, match="already exists"):
+        run_sweep(small, paper_rig, tmp_path / "zw", seed=7)
+
+
+def test_the_run_command_runs_a_sweep_into_a_folder(tmp_path, capsys):
+    protocol = tmp_path / "small.yaml"
+    protocol.write_text(SMALL.replace("stiffness_n_per_mm: [0.5, 3.0]", "stiffness_n_per_mm: [3.0]"))
+    out = tmp_path / "sweep"
+    assert main(["run", str(protocol), "--rig", "paper-usm-linear", "-o", str(out), "--workers", "1", "-q"]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    assert read_summary(out)["status"] == "complete"
+    # --workers on one run is bad input: one sentence, exit 2, nothing written
+    step = tmp_path / "step.out"
+    assert main(["run", str(REPO / "protocols" / "step.yaml"), "-o", str(step), "--workers", "2"]) == 2
+    assert "is one run, not a sweep" in capsys.readouterr().err and not step.exists()
