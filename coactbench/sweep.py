@@ -246,7 +246,8 @@ def _sequential(jobs, loaded, summary: _Summary, tally: _Tally, stops: StopReque
         why = tally.finished(out)
         tally.show(0)
         if why:
-            return ("interrupted" if out["status"] == "aborted" else "failed"), why
+            status = "interrupted" if out["status"] == "aborted" else "failed"
+            return status, f"{why}; {tally.done} of {tally.total} points done"
     return "complete", ""
 
 
