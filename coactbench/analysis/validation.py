@@ -17,6 +17,15 @@ error seen through the output sensitivities, which is correlated with the input 
 the cross-correlation's spread by up to √(1 + N/N_estimation); `model_residual_test` adds
 that variance per lag (the autocorrelation's share is second order).
 
+An encoder's rounding is part of every residual, and it is not white when the output is
+held: a pure quantiser's error is constant over each flat part. Given the resolution q, the
+bounds allow for the most it can contribute: with e = m + ε, var ε = q²/12 and s = var ε/var e,
+rounding alone moves the autocorrelation by at most s and the cross-correlation by at most
+√s (ε perfectly correlated with itself or the input). Both are added to the bounds, and
+reported with them. When the residual is far above the rounding (s ≈ 0) nothing changes; a
+residual that is all rounding (s ≈ 1) cannot fail: no test on it can tell the model from the
+encoder.
+
 Structure selection: candidate numbers of poles and zeros are fitted by `sysid.estimate_tf`
 on the same estimation part and compared by validation fit, AIC and BIC (output error with
 Gaussian residuals: AIC = N·ln σ̂² + 2d, BIC = N·ln σ̂² + d·ln N, σ̂² the mean squared
@@ -49,6 +58,7 @@ __all__ = [
     "model_residual_test",
     "output_sensitivities",
     "residual_test",
+    "rounding_share",
     "validation_residual",
     "whole_test_z",
 ]
@@ -154,6 +164,7 @@ class ResidualTest:
     cross_correlation: ResidualCorrelation
     worst_autocorrelation: WorstLag
     worst_cross_correlation: WorstLag
+    rounding_share: float = 0.0  # q²/12 over the residual's variance: what the bounds allow the encoder
 
     @property
     def worst(self) -> WorstLag:
@@ -179,12 +190,14 @@ def residual_test(
     max_lag: int = 25,
     confidence: float = 0.99,
     cross_variance_added: np.ndarray | None = None,
+    resolution_deg: float = 0.0,
 ) -> ResidualTest:
     """`resid`'s correlations of the residual e (validation part) and the input u over the same samples.
 
     Under H0 each normalised correlation has variance 1/N; cross_variance_added (per lag
     −max_lag..max_lag) is what the fitted parameters' own error adds to the cross-correlation's
-    (model_residual_test computes it).
+    (model_residual_test computes it). resolution_deg, the output encoder's count, adds the
+    most its rounding can correlate (the module's docstring); 0 for data that are not rounded.
     """
     u = np.asarray(u, dtype=float)
     e = np.asarray(e, dtype=float)
@@ -198,23 +211,34 @@ def residual_test(
     added = np.zeros(2 * max_lag + 1) if cross_variance_added is None else np.asarray(cross_variance_added, float)
     if added.shape != (2 * max_lag + 1,) or np.any(added < 0):
         raise ValueError(f"cross_variance_added must hold {2 * max_lag + 1} values >= 0")
+    if resolution_deg < 0:
+        raise ValueError(f"resolution_deg must be >= 0, got {resolution_deg}")
     per_lag_z = NormalDist().inv_cdf(0.5 + confidence / 2.0)
     z = whole_test_z(3 * max_lag + 1, confidence)
+    share = rounding_share(e, resolution_deg)
     auto = ResidualCorrelation(
         AUTOCORRELATION,
         np.arange(1, max_lag + 1),
         autocorrelation(e, max_lag),
         per_lag_z / n**0.5,
-        np.full(max_lag, z / n**0.5),
+        np.full(max_lag, z / n**0.5 + share),
     )
     cross = ResidualCorrelation(
         CROSS_CORRELATION,
         np.arange(-max_lag, max_lag + 1),
         cross_correlation(u, e, max_lag),
         per_lag_z / n**0.5,
-        z * np.sqrt(1.0 / n + added),
+        z * np.sqrt(1.0 / n + added) + share**0.5,
     )
-    return ResidualTest(n, max_lag, confidence, per_lag_z, z, auto, cross, _worst(auto), _worst(cross))
+    return ResidualTest(n, max_lag, confidence, per_lag_z, z, auto, cross, _worst(auto), _worst(cross), share)
+
+
+def rounding_share(e: np.ndarray, resolution_deg: float) -> float:
+    """The share of the residual's variance that rounding to resolution_deg accounts for, q²/12 / var e (≤ 1)."""
+    var = float(np.var(e))
+    if resolution_deg == 0.0:
+        return 0.0
+    return 1.0 if var <= 0.0 else min(1.0, resolution_deg**2 / 12.0 / var)
 
 
 # ----------------------------------------------------------------------------- a fitted model's residual
@@ -253,7 +277,12 @@ def _parameter_covariance(jacobian: np.ndarray, residual: np.ndarray) -> np.ndar
 
 
 def model_residual_test(
-    u: np.ndarray, y: np.ndarray, model: TfEstimate, max_lag: int = 25, confidence: float = 0.99
+    u: np.ndarray,
+    y: np.ndarray,
+    model: TfEstimate,
+    max_lag: int = 25,
+    confidence: float = 0.99,
+    resolution_deg: float = 0.0,
 ) -> ResidualTest:
     """The residual tests of a model fitted on the estimation part, on the validation part.
 
@@ -283,7 +312,8 @@ def model_residual_test(
     )
     scale = float(np.dot(u_val, u_val)) * float(np.dot(e_val, e_val))
     added = np.einsum("ki,ij,kj->k", g, cov, g) / scale if scale > 0 else np.zeros(2 * max_lag + 1)
-    return residual_test(u[n_est:], residual[n_est:], max_lag, confidence, np.clip(added, 0.0, None))
+    added = np.clip(added, 0.0, None)
+    return residual_test(u[n_est:], residual[n_est:], max_lag, confidence, added, resolution_deg)
 
 
 # ----------------------------------------------------------------------------- structures

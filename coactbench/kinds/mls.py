@@ -265,7 +265,8 @@ class Mls(Kind):
                 f"Eq. 1: 1/(3*shift period) = {band_hz:.1f} Hz does not exceed the identified cut-off "
                 f"{est.cutoff_hz:.1f} Hz; the MLS excites the top of the band weakly"
             )
-        checked = model_validation(u, y, ts, est, model)
+        # the output encoder's count, whose rounding the residual bounds allow for (no rig: unrounded data)
+        checked = model_validation(u, y, ts, est, model, rig.usm.encoder_resolution_deg if rig is not None else 0.0)
         results.update(checked.results)
         return Analyzed(results, (*est.warnings, *checked.warnings), (*notes, *checked.notes))
 
@@ -395,9 +396,12 @@ RESIDUAL_MAX_LAG = 25
 RESIDUAL_CONFIDENCE = 0.99
 
 
-def model_validation(u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsProtocol) -> Analyzed:
-    """The residual tests of the identified model on the validation part, and the candidate structures."""
-    results, warnings, notes = _residual_results(u, y, est, model)
+def model_validation(
+    u: np.ndarray, y: np.ndarray, ts: float, est, model: MlsProtocol, resolution_deg: float
+) -> Analyzed:
+    """The residual tests of the identified model on the validation part (resolution_deg: the output
+    encoder's count, whose rounding the bounds allow for), and the candidate structures."""
+    results, warnings, notes = _residual_results(u, y, est, model, resolution_deg)
     selection, selection_notes = _structure_results(u, y, ts, est, model)
     results.update(selection)
     return Analyzed(results, tuple(warnings), (*notes, *selection_notes))
@@ -414,7 +418,7 @@ def _curve(c) -> dict[str, Any]:
     }
 
 
-def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
+def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol, resolution_deg: float):
     from ..analysis.validation import model_residual_test
 
     n_validation = u.size - est.n_estimation
@@ -429,7 +433,7 @@ def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
     if n_validation < 4 * RESIDUAL_MAX_LAG:
         why = f"the validation part has {n_validation} samples, too few for the residual tests (lags up to 25)"
         return {name: Result(None, "") for name in names}, [], [why]
-    rt = model_residual_test(u, y, est, RESIDUAL_MAX_LAG, RESIDUAL_CONFIDENCE)
+    rt = model_residual_test(u, y, est, RESIDUAL_MAX_LAG, RESIDUAL_CONFIDENCE, resolution_deg)
     worst = rt.worst
     results = {
         "residual_test": Result(rt.statistic, ""),
@@ -445,6 +449,7 @@ def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
                 "confidence": rt.confidence,
                 "samples": rt.n_samples,
                 "lags_tested": 3 * rt.max_lag + 1,
+                "rounding_share": rt.rounding_share,
             },
             "",
         ),
@@ -455,6 +460,12 @@ def _residual_results(u: np.ndarray, y: np.ndarray, est, model: MlsProtocol):
     lags = f"{3 * rt.max_lag + 1} lags, {rt.n_samples} validation samples"
     if rt.passed:
         note = f"the residual tests pass at 99 % as a whole ({lags}); the worst lag is the {worst.describe()}"
+        if rt.rounding_share > 0.25:
+            note += (
+                f". The encoder's rounding ({resolution_deg:g}° counts) is {100 * rt.rounding_share:.0f} % of the "
+                "residual's variance and the bounds allow for what it can correlate: the model's error is below "
+                "what this encoder can show"
+            )
         return results, [], [note]
     failing = [w for w in (rt.worst_autocorrelation, rt.worst_cross_correlation) if w.ratio > 1.0]
     verdict = (

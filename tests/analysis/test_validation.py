@@ -238,3 +238,26 @@ def test_a_structure_that_cannot_be_fitted_is_reported_failed_not_raised(monkeyp
     monkeypatch.setattr(validation, "estimate_tf", unstable)
     selection = compare_structures(u, y, TS, delay_s=PAPER_DELAY_S, structures=((2, 1), (3, 1)))
     assert selection.candidates[1].failure == "the fitted model is not stable"
+
+
+def test_the_bounds_allow_for_what_an_encoders_rounding_can_correlate():
+    """A held output's rounding error is constant over each flat part: as unrounded data its residual
+    fails at once; with the count allowed for (q²/12 over var e added to the autocorrelation's bound,
+    its square root to the cross-correlation's) it passes. Far above the rounding nothing changes."""
+    rng = np.random.default_rng(3)
+    q = 0.022
+    u = np.repeat(rng.choice([-2.2, 2.2], 300), 20)  # held 20 samples, as the MLS
+    held = np.repeat(rng.uniform(-q / 2, q / 2, 300), 20)  # a pure quantiser's error on a held output
+    e = held + 0.001 * rng.standard_normal(u.size)
+    assert not residual_test(u, e).passed
+    allowed = residual_test(u, e, resolution_deg=q)
+    assert allowed.passed and allowed.rounding_share == pytest.approx(min(1.0, q**2 / 12 / np.var(e)), rel=1e-12)
+    assert allowed.autocorrelation.bound_whole_test[0] == pytest.approx(
+        residual_test(u, e).autocorrelation.bound_whole_test[0] + allowed.rounding_share
+    )
+    big = 0.5 * rng.standard_normal(u.size) + held  # a residual 80 times the rounding
+    plain, with_q = residual_test(u, big), residual_test(u, big, resolution_deg=q)
+    assert with_q.rounding_share < 2e-4
+    assert with_q.statistic == pytest.approx(plain.statistic, rel=0.02)
+    with pytest.raises(ValueError, match="resolution_deg"):
+        residual_test(u, e, resolution_deg=-q)

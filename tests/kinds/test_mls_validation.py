@@ -18,6 +18,7 @@ from coactbench import kinds
 from coactbench.analyze import analyze_run, judge
 from coactbench.protocol import protocol_from_text
 from coactbench.report.plotting import FigureContext
+from coactbench.rig import load_rig
 from coactbench.storage import MODE_EXCITATION, MODE_FREE, read_run
 from tests.analysis.test_validation import DEAD_BAND_DEG, NOISE_DEG, plant_output
 from tests.conftest import PROTOCOLS
@@ -53,18 +54,15 @@ def _analysed(dead_band_deg: float, model: str = "{poles: 2, zeros: 1, delay: tr
     return run, loaded.kind.analyze(run, loaded.model, None)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="paper-usm-linear's encoders are pure quantisers: on the held output the quantisation error is "
-    "constant over each flat part, not white (decision 0011); this passes once that rig's encoder dithers",
-)
 def test_the_example_run_on_the_linear_rig_passes_the_residual_test(example_run):
     analysis = analyze_run(read_run(example_run("mls")))
     r = analysis.results
     worst = r["residual_worst_lag"].value
     assert r["residual_test"].value <= 1.0 and worst["passed"] is True, worst
     assert not [w for w in analysis.warnings if "residual tests" in w]
-    assert r["selected_structure"].value == "2/1"
+    # the residual is the ideal quantiser's rounding: the note says the model's error is below it
+    assert worst["rounding_share"] > 0.9
+    assert any("the model's error is below what this encoder can show" in n for n in analysis.notes)
     n = r["estimation_samples"].value  # the validation part is the other half of 6000
     assert worst["samples"] == 6000 - n and worst["lags_tested"] == 76
     auto, cross = r["residual_autocorrelation"].value, r["residual_cross_correlation"].value
@@ -73,24 +71,25 @@ def test_the_example_run_on_the_linear_rig_passes_the_residual_test(example_run)
 
 
 def test_the_example_runs_residuals_fail_only_by_the_quantiser(example_run):
-    """The same run's noise-free plant output (/truth) read through a dithered quantiser (0.5 count
-    of jitter before rounding, as paper-usm's encoder) passes; read through the pure quantiser, fails."""
+    """The linear rig's residual is its pure quantiser's rounding, constant over each held part: taken
+    as unrounded data it fails; with the encoder's count allowed for, or read through a dithered
+    quantiser (0.5 count of jitter before rounding, as paper-usm's encoder), it passes."""
     run = read_run(example_run("mls"))
     count = 0.022
     recorded = run.samples["constraint"].copy()
     np.testing.assert_allclose(recorded, np.round(run.truth["constraint"] / count) * count, atol=1e-9)
+    loaded = protocol_from_text(run.protocol_yaml, load_rig("paper-usm-linear").config)
+    unrounded = loaded.kind.analyze(run, loaded.model, None).results  # no rig: no count allowed for
+    assert unrounded["residual_test"].value > 2.0  # the pure quantiser's residual holds over each shift
+    assert unrounded["residual_worst_lag"].value["correlation"] == "autocorrelation"
     jitter = 0.5 * count * np.random.default_rng(0).standard_normal(recorded.size)
     run.samples["constraint"] = np.round((run.truth["constraint"] + jitter) / count) * count
     try:
-        analysis = analyze_run(run)
+        dithered = loaded.kind.analyze(run, loaded.model, None).results
     finally:
         run.samples["constraint"] = recorded
-    r = analysis.results
-    assert r["residual_test"].value <= 1.0, r["residual_worst_lag"].value
-    assert r["selected_structure"].value == "2/1"
-    quantised = analyze_run(run).results
-    assert quantised["residual_test"].value > 2.0  # the pure quantiser's residual holds over each shift
-    assert quantised["residual_worst_lag"].value["correlation"] == "autocorrelation"
+    assert dithered["residual_test"].value <= 1.0, dithered["residual_worst_lag"].value
+    assert dithered["selected_structure"].value == "2/1"
 
 
 def test_white_residuals_pass_with_a_note_and_no_warning():
