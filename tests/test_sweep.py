@@ -152,3 +152,14 @@ def test_the_run_command_runs_a_sweep_into_a_folder(tmp_path, capsys):
     step = tmp_path / "step.out"
     assert main(["run", str(REPO / "protocols" / "step.yaml"), "-o", str(step), "--workers", "2"]) == 2
     assert "is one run, not a sweep" in capsys.readouterr().err and not step.exists()
+
+
+def test_the_report_draws_the_z_width_map_once_per_sweep(pool_sweep, tmp_path, capsys):
+    result, _ = pool_sweep
+    first, second = (result.folder / p["file"] for p in result.points[:2])
+    assert main(["analyze", str(first), str(second)]) == 0
+    html = tmp_path / "report.html"
+    assert main(["report", str(first), str(second), "-o", str(html)]) == 0
+    text = html.read_text()
+    assert text.count("Z-width: the admittance walls rendered stably") == 1
+    assert "predicted (poles)" in text and "measured boundary" in text and "rigid wall, paper" in text

@@ -446,6 +446,19 @@ class ZWidth(Kind):
     def analyze_sweep(self, model: ZWidthProtocol, rig, points: list[dict[str, Any]]) -> Analyzed:
         return sweep_analysis(model, rig, points)
 
+    def figures(self, ctx, prefix):
+        """The sweep's Z-width map, drawn once per sweep: with the report's run of the sweep's first point."""
+        import json
+
+        summary = ctx.run.path.parent / "sweep.json"
+        if not summary.exists():
+            return []
+        doc = json.loads(summary.read_text(encoding="utf-8"))
+        points = doc.get("points") or []
+        if not points or points[0].get("file") != ctx.run.path.name or not doc.get("results"):
+            return []
+        return [zwidth_figure(doc, f"{prefix}-zwidth")]
+
 
 # ---- the sweep: the map, the boundaries, the prediction ------------------------------------------
 def _value(point: dict[str, Any], name: str) -> Any:
@@ -564,6 +577,86 @@ def sweep_analysis(model: ZWidthProtocol, rig: Any, points: list[dict[str, Any]]
     if len(agreements) < len(rows):
         warnings.append("some boundaries are not bracketed by the grid (all stable or all unstable along K)")
     return Analyzed(results, tuple(warnings))
+
+
+def zwidth_figure(doc: dict[str, Any], figure_id: str) -> Any:
+    """The K-B plane per grip: stable and unstable points, the measured and predicted boundaries, and the
+    paper's rigid wall (Eq. 11's bound) for reference."""
+    import matplotlib
+
+    from ..report.plotting import C_EST, C_MODEL, C_PAPER, C_VAL, RC, finish, new_figure
+
+    results = doc["results"]
+    table, rows = results["points"]["value"], results["boundary"]["value"]
+    grips = list(dict.fromkeys(t["grip"] for t in table))
+    paper = kinds_paper_rigid()
+    with matplotlib.rc_context(RC):
+        fig = new_figure(3.4)
+        axes = fig.subplots(1, len(grips), sharey=True, squeeze=False)[0]
+        for ax, grip in zip(axes, grips):
+            mine = [t for t in table if t["grip"] == grip and t["stiffness_n_per_mm"] is not None]
+            for stable, marker, color, label in ((True, "o", C_EST, "stable"), (False, "x", C_VAL, "unstable")):
+                sel = [t for t in mine if t["stable"] is stable]
+                ax.scatter(
+                    [t["damping_n_s_per_m"] for t in sel],
+                    [t["stiffness_n_per_mm"] for t in sel],
+                    marker=marker,
+                    s=14,
+                    color=color,
+                    label=label,
+                    zorder=3,
+                )
+            active = [t for t in mine if t["passive"] is False]
+            ax.scatter(
+                [t["damping_n_s_per_m"] for t in active],
+                [t["stiffness_n_per_mm"] for t in active],
+                marker="o",
+                s=46,
+                facecolors="none",
+                edgecolors="#333333",
+                lw=0.7,
+                label="not passive",
+                zorder=2,
+            )
+            line = sorted((r for r in rows if r["grip"] == grip), key=lambda r: r["damping_n_s_per_m"])
+            ax.plot(
+                [r["damping_n_s_per_m"] for r in line],
+                [r["measured_boundary_k_n_per_mm"] for r in line],
+                color="#333333",
+                lw=1.2,
+                label="measured boundary",
+            )
+            ax.plot(
+                [r["damping_n_s_per_m"] for r in line],
+                [r["predicted_min_stable_k_n_per_mm"] for r in line],
+                color=C_MODEL,
+                lw=1.2,
+                ls="--",
+                label="predicted (poles)",
+            )
+            ax.axhline(paper, color=C_PAPER, lw=1.0, ls=":", label=f"rigid wall, paper ≥ {paper:g} N/mm")
+            ax.set_yscale("log")
+            ax.set_title(f"{grip} grip")
+            ax.set_xlabel("virtual damping B (N·s/m)")
+        axes[0].set_ylabel("virtual stiffness K (N/mm)")
+        axes[-1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        worst = results.get("boundary_agreement_percent", {}).get("value")
+        return finish(
+            fig,
+            figure_id,
+            "Z-width: the admittance walls rendered stably with a hand on them (above the boundary), "
+            "measured point by point and predicted from the sampled-data loop's poles"
+            + (f" (largest disagreement in K {worst:.0f} %)" if worst is not None else "")
+            + "; the rigid wall (the constraint held still) for reference.",
+        )
+
+
+def kinds_paper_rigid() -> float:
+    """The paper's rigid-wall stiffness (Eq. 11's bound), from the virtual_wall kind's paper value."""
+    from . import get
+
+    wall = get("virtual_wall")
+    return wall.paper("stiffness_resolution_bound_n_per_mm").value if wall is not None else 61.5
 
 
 KIND = register(ZWidth())

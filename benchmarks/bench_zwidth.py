@@ -1,0 +1,94 @@
+"""Z-width sweeps: the pool's speed-up, and the measured map against the model's (decision 0013).
+
+Speed: a 24-point grid (6 K x 2 B x 2 grips) on the built-in rig, --workers 1 and --workers 2,
+each twice (the best of two: the machine may be busy); the goal (issue 15) is a ratio >= 1.6 on
+2 cores. Agreement: the example protocol's grid (18 K x 2 B x 2 grips) on the built-in rig, the
+linear rig and the linear rig with twice the USM's delay: per grip and B, the measured boundary
+(the geometric mean of the bracketing grid points) against the predicted K_min, and the onset
+frequency of the points well outside the boundary (predicted growth > 20 /s) against their poles'.
+Printed, never asserted. Usage: python benchmarks/bench_zwidth.py [--speed-only | --agreement-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from coactbench.protocol import load_protocol, protocol_from_text
+from coactbench.rig import load_rig, rig_from_text
+from coactbench.sweep import run_sweep
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "protocols" / "z_width.yaml"
+GRID_24 = "stiffness_n_per_mm: [0.5, 0.8, 1.2, 2.0, 3.0, 4.5]  # K at the tip"
+
+
+def _24_point(rig):
+    text = EXAMPLE.read_text(encoding="utf-8")
+    line = next(x for x in text.splitlines() if x.startswith("stiffness_n_per_mm:"))
+    return protocol_from_text(text.replace(line, GRID_24), rig.config, "24-point grid")
+
+
+def speed() -> None:
+    rig = load_rig()
+    loaded = _24_point(rig)
+    best: dict[int, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for attempt in range(2):
+            for workers in (1, 2):
+                t0 = time.perf_counter()
+                result = run_sweep(loaded, rig, Path(tmp) / f"w{workers}-{attempt}", seed=0, workers=workers)
+                elapsed = time.perf_counter() - t0
+                assert result.status == "complete", result.reason
+                best[workers] = min(best.get(workers, elapsed), elapsed)
+                print(f"24 points, --workers {workers}: {elapsed:6.2f} s")
+    print(f"speed-up --workers 2 / --workers 1: {best[1] / best[2]:.2f}x (best of two each; goal >= 1.6x)")
+
+
+def agreement(label: str, rig) -> None:
+    loaded = load_protocol(EXAMPLE, rig.config)
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run_sweep(loaded, rig, Path(tmp) / "zw", seed=0, workers=2)
+    assert result.status == "complete", result.reason
+    rows = result.results["boundary"]["value"]
+    print(f"{label}: K_min (N/mm) measured [bracket] vs predicted, agreement")
+    for r in rows:
+        pred = r["predicted_min_stable_k_n_per_mm"]
+        print(
+            f"  {r['grip']:5s} B {r['damping_n_s_per_m']:4g}: {r['measured_boundary_k_n_per_mm'] or float('nan'):6.3f} "
+            f"[{r['measured_max_unstable_k_n_per_mm']}, {r['measured_min_stable_k_n_per_mm']}] vs "
+            f"{pred if pred is not None else float('nan'):6.3f}: {r['agreement_percent'] or float('nan'):+6.1f} %"
+        )
+    worst = result.results["boundary_agreement_percent"]["value"]
+    area = sum(1 for p in result.results["points"]["value"] if p["stable"])
+    print(f"  largest |disagreement| {worst:.1f} %; stable points {area} of {len(result.points)}")
+    errors = [
+        100.0 * (p["frequency_hz"] - p["predicted_frequency_hz"]) / p["predicted_frequency_hz"]
+        for p in result.results["points"]["value"]
+        if p["stable"] is False and p["frequency_hz"] and (p["predicted_growth_per_s"] or 0) > 20
+    ]
+    if errors:
+        print(
+            f"  onset frequency vs the poles', points well outside ({len(errors)}): "
+            f"median {sorted(errors)[len(errors) // 2]:+.1f} %, range {min(errors):+.1f} .. {max(errors):+.1f} %"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--speed-only", action="store_true")
+    parser.add_argument("--agreement-only", action="store_true")
+    args = parser.parse_args()
+    if not args.agreement_only:
+        speed()
+    if not args.speed_only:
+        linear = load_rig("paper-usm-linear")
+        slow_text = linear.text.replace("delay_s: 0.007", "delay_s: 0.014")
+        agreement("built-in rig (paper-usm)", load_rig())
+        agreement("linear rig (paper-usm-linear)", linear)
+        agreement("linear rig, twice the delay (14 ms)", rig_from_text(slow_text))
+
+
+if __name__ == "__main__":
+    main()
