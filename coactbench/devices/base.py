@@ -139,6 +139,7 @@ class LinkStats:
     corrupted: int = 0
     resynchronised: int = 0
     gaps: int = 0
+    stale: int = 0  # replies that answered an earlier request (an ERR that was not repeated)
 
     def as_dict(self) -> dict[str, int]:
         return dict(vars(self))

@@ -12,11 +12,15 @@ hex digits. The host asks and the board answers, one line each:
     (a bad line)   -> ERR <code> <text>    1 checksum, 2 syntax, 3 range, 4 not enabled
 
 Replies to P and F are matched by their sequence number (0-65535, wrapping), so a late
-reply to an earlier request is never taken for the current one. Every request is safe to
-repeat (setpoints are absolute), so a lost or garbled reply is retried: up to ATTEMPTS
-requests share the rig's `timeout_s`, and a garbled reply (bad checksum, or ERR 1 for a
-request the board got garbled) is retried at once. Only when all attempts fail does the
-driver raise a DeviceError. Lost and garbled replies are counted in `stats` (LinkStats).
+reply to an earlier request is never taken for the current one. An ERR carries no sequence
+number: it may be a late answer to an earlier request (a `P` refused while the board was
+disabling, arriving after the `EN 0` that followed). So an ERR is believed only when the
+request, sent again, is refused the same way; one that is not repeated was stale, and is
+counted as such. Every request is safe to repeat (setpoints are absolute, EN and Z are
+idempotent), so a lost or garbled reply is retried: up to ATTEMPTS requests share the
+rig's `timeout_s`, and a garbled reply (bad checksum, or ERR 1 for a request the board got
+garbled) is retried at once. Only when all attempts fail does the driver raise a
+DeviceError. Lost, garbled and stale replies are counted in `stats` (LinkStats).
 """
 
 from __future__ import annotations
@@ -222,7 +226,9 @@ class CoactUsm:
         make(seq) builds a request that takes the next sequence number; make None sends `what`.
         """
         attempt_s = self.timeout_s / ATTEMPTS
-        for _attempt in range(ATTEMPTS):
+        refused: str | None = None  # an ERR not yet confirmed by a refusal of the request sent again
+        refused_in = -1  # the attempt it came in
+        for attempt in range(ATTEMPTS):
             if make is None:
                 body = what
             else:
@@ -250,18 +256,31 @@ class CoactUsm:
                     if code == ERR_CHECKSUM:
                         self.stats.corrupted += 1  # the board got our request garbled
                         break
-                    text = " ".join(words[2:]) or ERR_TEXT.get(code, "unknown")
-                    if code == ERR_NOT_ENABLED:
-                        raise DeviceError(
-                            f"the USM board on {self.port_name} refused {what}: the motor is not enabled (ERR 4 {text})"
-                        )
-                    raise DeviceError(f"the USM board on {self.port_name} refused {what} (ERR {code} {text})")
+                    if refused is not None and attempt > refused_in:
+                        self._refuse(what, words)  # the request sent again is refused too: it was meant for it
+                    if refused is None:
+                        # maybe a late answer to an earlier request: wait out this attempt for the real one
+                        refused, refused_in = body, attempt
+                    continue
                 if matches(words):
+                    if refused is not None:
+                        self.stats.stale += 1  # the ERR was not repeated: it answered an earlier request
                     return body
                 # anything else is a late answer to an earlier request: skip it
+        if refused is not None:
+            self._refuse(what, refused.split())
         raise DeviceError(
             f"the USM board on {self.port_name} did not answer {what} within {self.timeout_s:g} s ({ATTEMPTS} attempts)"
         )
+
+    def _refuse(self, what: str, words: list[str]) -> None:
+        code = int(words[1]) if len(words) > 1 and words[1].isdigit() else 0
+        text = " ".join(words[2:]) or ERR_TEXT.get(code, "unknown")
+        if code == ERR_NOT_ENABLED:
+            raise DeviceError(
+                f"the USM board on {self.port_name} refused {what}: the motor is not enabled (ERR 4 {text})"
+            )
+        raise DeviceError(f"the USM board on {self.port_name} refused {what} (ERR {code} {text})")
 
     def _read_line(self, deadline: float) -> bytes | None:
         buf = self._buf

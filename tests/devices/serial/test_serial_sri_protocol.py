@@ -116,7 +116,7 @@ def test_stream_at_the_sample_rate_counts_gaps_and_bad_frames_then_stops():
         assert sri.read_n() == (4.0, 0.5, -3.0)  # nothing new: the latest frame again
         sri.stop()
         sri.close()  # already stopped: closing sends nothing
-    assert sri.stats.as_dict() == {"sent": 7, "lost": 1, "corrupted": 1, "resynchronised": 1, "gaps": 1}
+    assert sri.stats.as_dict() == {"sent": 7, "lost": 1, "corrupted": 1, "resynchronised": 1, "gaps": 1, "stale": 0}
 
 
 def test_a_stream_that_stops_is_a_device_error():

@@ -85,7 +85,7 @@ def test_every_command_byte_for_byte():
         assert fb.t_s == 1.001 and fb.usm_deg == pytest.approx(9.922) and fb.enabled and fb.slip
         usm.disable()
         usm.close()  # not enabled any more: closing sends nothing
-    assert usm.stats.as_dict() == {"sent": 7, "lost": 0, "corrupted": 0, "resynchronised": 0, "gaps": 0}
+    assert usm.stats.as_dict() == {"sent": 7, "lost": 0, "corrupted": 0, "resynchronised": 0, "gaps": 0, "stale": 0}
 
 
 def test_flags_decode_to_feedback():
@@ -170,13 +170,49 @@ def test_no_reply_is_a_device_error_after_three_attempts_within_the_timeout():
     assert usm.stats.lost == 3
 
 
-def test_a_setpoint_to_a_disabled_motor_is_refused():
-    script = OPEN + [(b"P 0 455 *54\n", b"ERR 4 not enabled *41\n")]
+def test_a_setpoint_to_a_disabled_motor_is_refused_when_the_request_sent_again_is_refused_too():
+    # an ERR carries no sequence number: the driver waits out the attempt for the real answer,
+    # then asks again; refused again, it is the board's answer
+    script = OPEN + [(b"P 0 455 *54\n", b"ERR 4 not enabled *41\n"), (b"P 1 455 *55\n", b"ERR 4 not enabled *41\n")]
     with ExpectedPort(script) as peer:
         usm = CoactUsm(peer, 115200, 0.3)
+        t0 = peer.monotonic()
         with pytest.raises(DeviceError, match=r"refused P: the motor is not enabled \(ERR 4 not enabled\)$"):
             usm.set_point(10.01)
+        assert peer.monotonic() - t0 == pytest.approx(0.1)  # one attempt's share of timeout_s
         usm.close()
+    assert usm.stats.stale == 0
+
+
+def test_a_late_err_meant_for_an_earlier_request_is_not_taken_for_en_0():
+    # the board refused a setpoint while it was disabling; that ERR arrives after EN 0 went out,
+    # just before EN 0's own OK: the motor is disabled, once, and the stale reply is counted
+    script = OPEN + [
+        (b"EN 1 *1A\n", b"OK *04\n"),
+        (b"EN 0 *1B\n", [(0.0, b"ERR 4 not enabled *41\n"), (0.002, b"OK *04\n")]),
+    ]
+    with ExpectedPort(script) as peer:
+        usm = CoactUsm(peer, 115200, 0.3)
+        usm.enable()
+        usm.disable()
+        assert not usm.enabled
+        usm.close()
+    assert (usm.stats.sent, usm.stats.stale, usm.stats.lost) == (4, 1, 0)
+
+
+def test_an_err_that_comes_alone_is_confirmed_before_it_is_believed():
+    # EN 0's answer is lost after a stale ERR: asked again, the board says OK
+    script = OPEN + [
+        (b"EN 1 *1A\n", b"OK *04\n"),
+        (b"EN 0 *1B\n", b"ERR 3 range *09\n"),
+        (b"EN 0 *1B\n", b"OK *04\n"),
+    ]
+    with ExpectedPort(script) as peer:
+        usm = CoactUsm(peer, 115200, 0.3)
+        usm.enable()
+        usm.disable()
+        usm.close()
+    assert (usm.stats.stale, usm.stats.lost) == (1, 1)
 
 
 def test_closing_an_enabled_board_disables_the_motor():
