@@ -2,7 +2,8 @@
 
 A CSV has a header row; a MATLAB .mat file (v4 to v7.3) has one vector per channel, struct
 fields named `struct.field`. The canonical column names are `t` (s), `command`, `constraint`, `link` (deg),
-`force_x`, `force_y`, `force_z` (N); `SRC=DST` mappings rename columns first. Columns a kind does
+`force_x`, `force_y`, `force_z` (N), and `mode` when present (0 free, 1 constrained, 2 excitation,
+as `coactbench export` writes it; else the kind's); `SRC=DST` mappings rename columns first. Columns a kind does
 not need may be absent (they are recorded as 0 and the run's events say so). Everything is
 checked before the run file is created, so a bad file leaves nothing behind.
 """
@@ -23,8 +24,14 @@ from .errors import InputError
 from .protocol import LoadedProtocol, load_protocol, protocol_from_text
 from .rig import Rig
 from .storage import MODE_EXCITATION, MODE_FREE, RunWriter
+from .storage.layout import MODE_NAMES
+
+_MODES = ", ".join(f"{value} {name}" for value, name in MODE_NAMES.items())
 
 CANONICAL = ("t", "command", "constraint", "link", "force_x", "force_y", "force_z")
+# read when present (a coactbench export carries it): the run's mode per sample, else the kind's default
+OPTIONAL = ("mode",)
+READ = CANONICAL + OPTIONAL
 UNITS = {"t": "s", "command": "deg", "constraint": "deg", "link": "deg", "force_x": "N", "force_y": "N", "force_z": "N"}
 MIN_ROWS = 20
 
@@ -46,10 +53,8 @@ def parse_mapping(items: list[str]) -> dict[str, str]:
         src, dst = src.strip(), dst.strip()
         if not sep or not src or not dst:
             raise InputError(f"--map {item!r}: expected SRC=DST, e.g. --map time_s=t")
-        if dst not in CANONICAL:
-            raise InputError(
-                f"--map {item!r}: {dst!r} is not a column coactbench knows; use one of {', '.join(CANONICAL)}"
-            )
+        if dst not in READ:
+            raise InputError(f"--map {item!r}: {dst!r} is not a column coactbench knows; use one of {', '.join(READ)}")
         if src in mapping:
             raise InputError(f"--map {item!r}: column {src!r} is mapped twice")
         mapping[src] = dst
@@ -68,7 +73,7 @@ def _resolve_names(
     names = [mapping.get(h, h) for h in header]
     seen: dict[str, int] = {}
     for i, name in enumerate(names):
-        if name in seen and name in CANONICAL:
+        if name in seen and name in READ:
             raise InputError(f"{where}: {name}: two {what}s are called {name!r} ({what}s {seen[name] + 1} and {i + 1})")
         seen[name] = i
     spec = kinds.get(kind)
@@ -101,7 +106,12 @@ def _checked(columns: dict[str, np.ndarray], header: list[str], names: list[str]
         )
     n = t.size
     absent = tuple(name for name in CANONICAL if name not in columns)
-    ignored = tuple(h for h, name in zip(header, names) if name not in CANONICAL)
+    ignored = tuple(h for h, name in zip(header, names) if name not in READ)
+    if "mode" in columns:
+        wrong = np.nonzero(~np.isin(columns["mode"], list(MODE_NAMES)))[0]
+        if wrong.size:
+            k = int(wrong[0])
+            raise InputError(f"{at('mode', k)}: {columns['mode'][k]:g} is not a mode ({_MODES})")
     for name in absent:
         columns[name] = np.zeros(n)
     return ImportedData(columns, absent, ignored, 1.0 / step, hashlib.sha256(raw).hexdigest())
@@ -132,7 +142,7 @@ def read_csv(path: Path, kind: str, mapping: dict[str, str], force_axis: str) ->
         raise InputError(f"{path}:{len(rows)}: t: {len(data)} data rows; at least {MIN_ROWS} are needed")
     columns: dict[str, np.ndarray] = {}
     line_of = [i + 2 for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
-    for name in CANONICAL:
+    for name in READ:
         if name not in seen:
             continue
         j = seen[name]
@@ -205,7 +215,7 @@ def read_mat(path: Path, kind: str, mapping: dict[str, str], force_axis: str) ->
     header = list(variables)
     names, seen = _resolve_names(str(path), header, mapping, kind, force_axis, what="variable")
     columns: dict[str, np.ndarray] = {}
-    for name in CANONICAL:
+    for name in READ:
         if name not in seen:
             continue
         source = header[seen[name]]
@@ -290,7 +300,8 @@ def import_csv(
         loaded = generated_protocol(kind, name, round(imported.sample_hz, 6), rig, Path(csv_path).name)
     c = imported.columns
     n = c["t"].size
-    mode = np.full(n, MODE_EXCITATION if spec.excitation else MODE_FREE, dtype=np.uint8)
+    default_mode = MODE_EXCITATION if spec.excitation else MODE_FREE
+    mode = c["mode"].astype(np.uint8) if "mode" in c else np.full(n, default_mode, dtype=np.uint8)
     writer = RunWriter(
         out,
         attrs={

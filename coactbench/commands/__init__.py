@@ -10,7 +10,20 @@ import importlib
 import typer
 
 # module names under coactbench.commands (cli registers them once per process)
-MODULES = ("run", "show", "protocol", "analyze", "report", "model", "importer", "sim", "rig", "calibrate")
+MODULES = (
+    "run",
+    "show",
+    "protocol",
+    "analyze",
+    "report",
+    "model",
+    "importer",
+    "sim",
+    "rig",
+    "calibrate",
+    "export",
+    "recover",
+)
 
 
 def register_all(app: typer.Typer) -> None:

@@ -68,7 +68,10 @@ def show(
     meta.add_column("value", overflow="fold")  # hashes in full, folded, rather than cut
     style = STATUS_STYLE.get(run.status, "")
     status = run.status + (
-        " (the writer never closed the file: it was killed or is still running)" if run.interrupted else ""
+        " (the writer never closed the file: it was killed or is still running; "
+        f"`coactbench recover {run_file}` writes a copy any HDF5 reader opens)"
+        if run.interrupted
+        else ""
     )
     meta.add_row("status", f"[{style}]{status}[/]")
     if a.get("status_reason"):

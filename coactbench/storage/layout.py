@@ -14,7 +14,8 @@ import numpy as np
 FORMAT = "coactbench.run"
 # 1: /events was (t, level, message). 2: /events also has `code` and `values` (JSON numbers).
 FORMAT_VERSION = 2
-STATUSES = ("running", "complete", "aborted", "failed")
+# interrupted: a clean copy `coactbench recover` made of a file whose writer was killed
+STATUSES = ("running", "complete", "aborted", "failed", "interrupted")
 
 # name, dtype, per-row shape, unit
 CHANNELS: tuple[tuple[str, str, tuple[int, ...], str], ...] = (
@@ -29,6 +30,27 @@ CHANNELS: tuple[tuple[str, str, tuple[int, ...], str], ...] = (
 # what samples_sha256 covers, in this order; tick_late depends on the machine, so it is left out
 HASHED = ("t", "command", "constraint", "link", "force", "mode")
 MODE_FREE, MODE_CONSTRAINED, MODE_EXCITATION = 0, 1, 2
+# the mode channel's enumeration, written out beside it (attributes enum_names, enum_values) so a
+# generic HDF5 viewer or a colleague's script need not know the numbers
+MODE_NAMES: dict[int, str] = {MODE_FREE: "free", MODE_CONSTRAINED: "constrained", MODE_EXCITATION: "excitation"}
+# the force channel's columns, in order (attribute column_names)
+FORCE_COLUMNS = ("force_x", "force_y", "force_z")
+# The NeXus view of a run file, at no cost to the readers: the root is an NXroot whose `default`
+# names /entry, an NXentry whose `default` names /entry/data, a soft link to the NXdata /samples.
+# silx, h5web and nexusformat follow the `default` chain and plot the constraint against t.
+NX_ENTRY, NX_DATA_LINK = "entry", "data"
+
+
+def channel_attrs(name: str, unit: str) -> dict[str, object]:
+    """The attributes a sample channel carries besides its unit: a label, and the force's columns or the mode's enum."""
+    attrs: dict[str, object] = {"long_name": f"{name} ({unit})" if unit else name}
+    if name == "force":
+        attrs["column_names"] = list(FORCE_COLUMNS)
+    if name == "mode":
+        attrs["enum_values"] = list(MODE_NAMES)
+        attrs["enum_names"] = list(MODE_NAMES.values())
+    return attrs
+
 
 # Every event carries one of these codes (code -> what it means). `values` holds the numbers
 # named here, each key ending in its unit.

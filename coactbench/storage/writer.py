@@ -47,8 +47,11 @@ from .layout import (
     HASHED,
     LEVEL_BYTES,
     MESSAGE_BYTES,
+    NX_DATA_LINK,
+    NX_ENTRY,
     STATUSES,
     VALUES_BYTES,
+    channel_attrs,
 )
 from .reader import Event
 
@@ -87,6 +90,18 @@ def _cut(text: str, n_bytes: int) -> bytes:
     """Text as UTF-8 of at most n_bytes, cut between characters (the live table's fixed width)."""
     data = text.encode("utf-8")
     return data if len(data) <= n_bytes else data[:n_bytes].decode("utf-8", "ignore").encode("utf-8")
+
+
+def add_nexus_entry(f: h5py.File) -> None:
+    """The NeXus view of a run file (layout.NX_ENTRY): /entry links to /samples, and `default` attributes lead there.
+
+    Links and attributes only: /samples stays where every reader of format 1 and 2 looks.
+    """
+    f.attrs["NX_class"] = "NXroot"
+    f.attrs["default"] = NX_ENTRY
+    entry = f.create_group(NX_ENTRY)
+    entry.attrs.update({"NX_class": "NXentry", "default": NX_DATA_LINK})
+    entry[NX_DATA_LINK] = h5py.SoftLink("/samples")
 
 
 class RunWriter:
@@ -131,7 +146,10 @@ class RunWriter:
         self.f.create_group("protocol").attrs["yaml"] = protocol_yaml
         self.f.create_group("rig").attrs["yaml"] = rig_yaml
         samples = self.f.create_group("samples")
-        samples.attrs.update({"NX_class": "NXdata", "signal": "constraint", "axes": "t"})
+        samples.attrs.update(
+            {"NX_class": "NXdata", "signal": "constraint", "axes": "t", "auxiliary_signals": ["command", "link"]}
+        )
+        add_nexus_entry(self.f)
         self.datasets: dict[str, h5py.Dataset] = {}
         # rows wait as tuples: appending a tuple costs far less than writing numpy scalars
         self.rows: list[tuple] = []
@@ -141,6 +159,7 @@ class RunWriter:
                 name, shape=(0, *shape), maxshape=(None, *shape), chunks=(chunk_rows, *shape), dtype=dtype
             )
             ds.attrs["units"] = unit
+            ds.attrs.update(channel_attrs(name, unit))
             self.datasets[name] = ds
         self.truth_names = dict(truth_names or {})
         if self.truth_names:
