@@ -15,6 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from . import __version__, kinds
@@ -81,14 +82,47 @@ def judge(results: dict[str, Result], limits: dict) -> dict[str, Verdict]:
     return verdicts
 
 
-def analyze_run(run: RunData) -> RunAnalysis:
-    """Analyse a run according to its kind."""
+# the channels an analysis reads: a sample that is not a finite number in any is never analysed
+ANALYSED_CHANNELS = ("t", "command", "constraint", "link", "force")
+
+
+def verify_samples(run: RunData, allow_modified: bool = False) -> str | None:
+    """Check the samples against the SHA-256 their writer recorded, and that every one is a number.
+
+    A mismatch is an InputError unless allow_modified (then a warning, returned); so is a file whose
+    writer never recorded a hash (it was killed: nothing to check against, a warning). Samples that
+    are not finite are refused whatever allow_modified says: no sensor reads NaN.
+    """
+    for name in ANALYSED_CHANNELS:
+        data = run.samples.get(name)
+        bad = 0 if data is None else int(data.size - np.count_nonzero(np.isfinite(data)))
+        if bad:
+            raise InputError(
+                f"{run.path}: {bad} samples of {name} are not finite numbers (NaN or infinite): no sensor "
+                f"records them, so the file was edited or damaged; it is not analysed"
+            )
+    recorded = str(run.attrs.get("samples_sha256") or "")
+    if not recorded:
+        return "its writer never recorded the samples' SHA-256 (it was stopped before closing): they cannot be verified"
+    if run.computed_samples_sha256() == recorded:
+        return None
+    if not allow_modified:
+        raise InputError(
+            f"{run.path}: its samples are not the ones recorded (their SHA-256 differs from samples_sha256): "
+            f"the file was modified or damaged; give --allow-modified to analyse it anyway"
+        )
+    return "its samples are not the ones recorded (their SHA-256 differs from samples_sha256): analysed as modified"
+
+
+def analyze_run(run: RunData, allow_modified: bool = False) -> RunAnalysis:
+    """Analyse a run according to its kind, once its samples are verified (verify_samples)."""
     if run.n < 10:
         raise InputError(f"{run.path}: the run holds {run.n} samples, too few to analyse")
+    integrity = verify_samples(run, allow_modified)
     rig = run_rig(run)
     protocol = run_protocol_model(run, rig)
     analyzed = kinds.kind_of(protocol).analyze(run, protocol, rig)
-    warnings = list(analyzed.warnings)
+    warnings = ([integrity] if integrity else []) + list(analyzed.warnings)
     drift = run.attrs.get("tare_drift_n")
     if isinstance(drift, (int, float)) and abs(drift) > rig.calibration.tare_drift_limit_n:
         warnings.append(

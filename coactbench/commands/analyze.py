@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from ..analyze import analysis_document, analysis_is_current, analyze_run
+from ..analyze import analysis_document, analysis_is_current, analyze_run, verify_samples
 from ..errors import InputError, LimitFailed
 from ..formatting import fmt_number
 from ..lti import format_tf
@@ -25,8 +25,16 @@ def register(app: typer.Typer) -> None:
     app.command("analyze")(analyze)
 
 
-def _pending_runs(folder: Path) -> list[Path]:
-    return [p for p in run_files_in(folder) if not analysis_is_current(read_run(p, with_truth=False))]
+def _pending_runs(folder: Path) -> tuple[list[Path], list[str]]:
+    """The runs in folder lacking a current analysis, and a reason for each file that cannot be read."""
+    pending, bad = [], []
+    for p in run_files_in(folder):
+        try:
+            if not analysis_is_current(read_run(p, with_truth=False)):
+                pending.append(p)
+        except InputError as exc:
+            bad.append(str(exc))
+    return pending, bad
 
 
 def analyze(
@@ -34,37 +42,60 @@ def analyze(
         None, metavar="[RUN.h5 ...]", help="Run files (default: every run in ./runs lacking a current analysis)."
     ),
     as_json: bool = typer.Option(False, "--json", help='Print {"analyses": [...]} on stdout and nothing else.'),
+    allow_modified: bool = typer.Option(
+        False, "--allow-modified", help="Analyse runs whose samples no longer match their recorded SHA-256."
+    ),
 ) -> None:
-    """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json."""
-    # check every file before writing anything, so bad input leaves no partial work; then read
-    # them again one at a time, so a folder of long runs never sits in memory at once
+    """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json.
+
+    Named files are all checked before anything is written: one bad file is an error and
+    nothing is analysed. Without names, every good run in runs/ is analysed, the bad ones are
+    listed with their reasons, and the command exits 2 at the end.
+    """
+    bad: list[str] = []
     if run_files:
+        # check every file before writing anything, so bad input leaves no partial work; then read
+        # them again one at a time, so a folder of long runs never sits in memory at once
         for path in run_files:
-            read_run(path, with_truth=False)
+            verify_samples(read_run(path, with_truth=False), allow_modified)
         paths = list(run_files)
     else:
-        paths = _pending_runs(Path("runs"))
-    if not paths and not as_json:
+        paths, bad = _pending_runs(Path("runs"))
+    if not paths and not bad and not as_json:
         console.print("nothing to analyse: every run in runs/ has a current analysis")
-    documents = []
-    failed = []
+    documents, failed = [], []
     for path in paths:
-        run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
         try:
-            analysis = analyze_run(run)
-        except ValueError as exc:
-            raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
-        doc = analysis_document(run, analysis)
-        write_json_atomic(analysis_path(run.path), doc)
+            doc, limit_failed = _analyse_one(path, allow_modified)
+        except InputError as exc:
+            if run_files:
+                raise
+            bad.append(str(exc))
+            continue
         documents.append(doc)
-        if analysis.failed:
-            failed.append(run.path)
+        if limit_failed:
+            failed.append(path)
         if not as_json:
-            _render(run, doc)
+            _render(read_run(path, with_truth=False), doc)
     if as_json:
         print(json.dumps({"analyses": documents}, indent=2, allow_nan=False))
+    if bad:
+        for reason in bad:
+            err.print(f"not analysed: {reason}", markup=False)
+        raise InputError(f"{len(bad)} run file(s) in runs/ could not be analysed (listed above); the others were")
     if failed:
         raise LimitFailed(f"a limit failed in {', '.join(str(p) for p in failed)}")
+
+
+def _analyse_one(path: Path, allow_modified: bool) -> tuple[dict, bool]:
+    run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
+    try:
+        analysis = analyze_run(run, allow_modified)
+    except ValueError as exc:
+        raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
+    doc = analysis_document(run, analysis)
+    write_json_atomic(analysis_path(run.path), doc)
+    return doc, analysis.failed
 
 
 def _fmt(value) -> str:

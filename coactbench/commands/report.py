@@ -28,6 +28,9 @@ def report(
         metavar="report.html",
         help="The HTML file to write (default: report.html, or runs/report.html when no run is given).",
     ),
+    allow_modified: bool = typer.Option(
+        False, "--allow-modified", help="Report runs whose samples no longer match their recorded SHA-256."
+    ),
 ) -> None:
     """Write one HTML report (figures inline, no network needed) of analysed runs; exit 3 if a limit failed."""
     from ..report import analyzed_runs_in, write_report  # matplotlib is slow to import: only when needed
@@ -43,7 +46,7 @@ def report(
         for path in skipped:
             err.print(f"note: {path} left out: it has no current analysis (run `coactbench analyze`)", markup=False)
         out = output or folder / "report.html"
-    written = write_report(paths, out)
+    written = write_report(paths, out, allow_modified=allow_modified)
     console.print(
         f"wrote {written.path} ({written.runs} run{'s' if written.runs != 1 else ''}, "
         f"{written.size_bytes / 1e6:.2f} MB)",

@@ -23,7 +23,7 @@ from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup
 
 from .. import __version__, kinds
-from ..analyze import analysis_is_current, overall_outcome, read_analysis_file
+from ..analyze import analysis_is_current, overall_outcome, read_analysis_file, verify_samples
 from ..errors import InputError
 from ..formatting import fmt_number, model_text
 from ..kinds.base import PaperValue
@@ -42,6 +42,7 @@ class ReportRun:
     path: Path
     run: RunData
     analysis: dict[str, Any]
+    integrity: str = "verified: the samples match the SHA-256 their writer recorded"
 
     @property
     def failed(self) -> bool:
@@ -65,10 +66,12 @@ class ReportWritten:
 # ----------------------------------------------------------------------------- loading
 
 
-def load_report_run(run_path: Path | str) -> ReportRun:
-    """A run with its current analysis; InputError (one line) when the analysis is missing or stale."""
+def load_report_run(run_path: Path | str, allow_modified: bool = False) -> ReportRun:
+    """A run with its current analysis, its samples verified (analyze.verify_samples); InputError (one
+    line) when the analysis is missing or stale, or the samples are not the ones recorded."""
     run_path = Path(run_path)
     run = read_run(run_path, with_truth=False)
+    integrity = verify_samples(run, allow_modified)
     doc = read_analysis_file(run_path)
     if doc is None:
         raise InputError(f"{run_path}: the run has no analysis yet; run `coactbench analyze {run_path}` first")
@@ -77,7 +80,7 @@ def load_report_run(run_path: Path | str) -> ReportRun:
             f"{run_path}: its analysis file {analysis_path(run_path).name} was made from other samples "
             f"(samples_sha256 differs); run `coactbench analyze {run_path}` first"
         )
-    return ReportRun(run_path, run, doc)
+    return ReportRun(run_path, run, doc, *([f"not verified: {integrity}"] if integrity else []))
 
 
 def analyzed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
@@ -284,6 +287,7 @@ def provenance(item: ReportRun, kind: str, rig: dict[str, Any], protocol: dict[s
         ("software (analysis)", f"coactbench {_text(doc.get('software_version'))}, {_text(doc.get('created_utc'))}"),
         ("protocol sha256", _text(a.get("protocol_sha256"))),
         ("samples sha256", run.samples_sha256),
+        ("samples", item.integrity),
     ]
     used = doc.get("rig_model") if isinstance(doc.get("rig_model"), dict) else None
     if used:
@@ -329,14 +333,16 @@ def render_report(runs: list[ReportRun], *, created_utc: str | None = None) -> s
     )
 
 
-def write_report(run_paths: list[Path], out_path: Path, *, created_utc: str | None = None) -> ReportWritten:
+def write_report(
+    run_paths: list[Path], out_path: Path, *, created_utc: str | None = None, allow_modified: bool = False
+) -> ReportWritten:
     """Load every run (all checked before anything is written), render, write out_path atomically."""
     start = time.perf_counter()
     unique: list[Path] = []
     for p in run_paths:
         if Path(p).resolve() not in [u.resolve() for u in unique]:
             unique.append(Path(p))
-    runs = [load_report_run(p) for p in unique]
+    runs = [load_report_run(p, allow_modified) for p in unique]
     html = render_report(runs, created_utc=created_utc)
     out_path = Path(out_path)
     if out_path.parent and not out_path.parent.exists():
