@@ -79,6 +79,10 @@ def _validate(doc: LoadedYaml) -> CommonProtocol:
         ) from None
 
 
+# the longest run a protocol may plan: a 60-minute recording and its settle fit with room to spare
+MAX_RUN_S = 2 * 3600.0
+
+
 def physics_problems(model: CommonProtocol, rig: RigConfig, doc: LoadedYaml) -> tuple[list[str], list[str]]:
     """Errors and warnings from the physics of the protocol on this rig: the common checks, then the kind's."""
     kind = kinds.kind_of(model)
@@ -86,6 +90,13 @@ def physics_problems(model: CommonProtocol, rig: RigConfig, doc: LoadedYaml) -> 
     def at(path: tuple, text: str) -> str:
         return f"{doc.source}:{doc.line_of(path)}: {dotted(path)}: {text}"
 
+    duration_s = kind.duration_s(model)
+    if not duration_s <= MAX_RUN_S:
+        # the one problem that has no single field: every duration key adds to it
+        return [
+            f"{doc.source}:1: (duration): the run would last {duration_s / 3600:.3g} h; a run may last at most "
+            f"{MAX_RUN_S / 3600:g} h (split it into several runs)"
+        ], []
     errors = _common_problems(model, kind, rig, at)
     kind_errors, warnings = kind.physics(model, rig, at)
     return errors + kind_errors, warnings

@@ -199,3 +199,50 @@ def test_a_rig_number_that_is_not_finite_is_refused():
     with pytest.raises(InputErrors) as info:
         rig_from_text(text, "r.yaml")
     assert info.value.problems == ["r.yaml:6: geometry.max_clearance_deg: must be a finite number, got nan"]
+
+
+@pytest.mark.parametrize(
+    "text, start",
+    [
+        # absurd rates: 1e-320 Hz overflowed the tick count (an internal error)
+        ("kind: step\nname: s\ncommand_hz: 1e-320\namplitudes_deg: [1]\nhold_s: 0.3\n", "p.yaml:3: command_hz: "),
+        (
+            "kind: step\nname: s\nsample_hz: 0.5\ncommand_hz: 0.5\namplitudes_deg: [1]\nhold_s: 1\n",
+            "p.yaml:4: command_hz",
+        ),
+        # a step that makes 4.4 million amplitudes
+        (
+            "kind: clearance_sweep\nname: c\namplitudes_deg: {start: 4, stop: 48, step: 0.00001}\nfrequency_hz: 0.2\n",
+            "p.yaml:3: amplitudes_deg: makes 4400001 amplitudes; at most 1000",
+        ),
+        # days of run from fields each within its own range
+        (
+            "kind: step\nname: s\namplitudes_deg: [" + ", ".join(["1"] * 500) + "]\nhold_s: 60\n",
+            "p.yaml:1: (duration): ",
+        ),
+        (
+            "kind: clearance_sweep\nname: c\namplitudes_deg: [4, 8]\nfrequency_hz: 0.000001\n",
+            "p.yaml:1: (duration): the run would last 1.11e+03 h; a run may last at most 2 h",
+        ),
+        (
+            "kind: virtual_wall\nname: w\nwall_deg: 10\noperator: {approach_speed_deg_s: 0.0000001}\n",
+            "p.yaml:1: (duration): ",
+        ),
+        (
+            "kind: mls\nname: m\namplitude_deg: 2.2\nshift_period_s: 1\nbits: 16\nperiods: 10\n",
+            "p.yaml:1: (duration): the run would last 182 h",
+        ),
+    ],
+)
+def test_rates_counts_and_durations_beyond_reason_are_refused_before_anything_is_built(rig, text, start):
+    problems = _problems(text, rig)
+    assert problems[0].startswith(start), problems
+
+
+def test_a_long_run_within_the_cap_is_accepted(rig):
+    loaded = protocol_from_text("kind: free_space\nname: f\nduration_s: 3600\n", rig)
+    assert loaded.kind.duration_s(loaded.model) == pytest.approx(3600 + loaded.model.settle_s)
+    for name in ("step", "mls", "multisine", "sweep", "wall"):
+        example = load_protocol(EXAMPLES / f"{name}.yaml", rig)
+        # each kind's arithmetic is its schedule's
+        assert example.kind.duration_s(example.model) == pytest.approx(example.schedule.duration_s), name

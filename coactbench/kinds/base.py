@@ -85,8 +85,9 @@ class CommonProtocol(StrictModel):
     kind: str
     name: str = Field(pattern=r"^[a-z0-9_-]+$", max_length=64)
     description: str = ""
-    command_hz: float = Field(100.0, gt=0, le=10000)
-    sample_hz: float = Field(1000.0, gt=0, le=20000, validate_default=True)
+    # at least 1 Hz: a slower loop is no control loop (and 1e-320 Hz overflowed the tick count)
+    command_hz: float = Field(100.0, ge=1, le=10000)
+    sample_hz: float = Field(1000.0, ge=1, le=20000, validate_default=True)
     settle_s: float = Field(0.2, ge=0, le=60)
     limits: dict[str, Limit] = {}  # noqa: RUF012 -- a pydantic field: each model gets a copy of the default
     safety: SafetyOverride = SafetyOverride()
@@ -302,6 +303,12 @@ class Kind:
 
     def schedule(self, model: Any) -> Schedule:
         raise NotImplementedError
+
+    def duration_s(self, model: Any) -> float:
+        """How long the run is planned to last, in s. A kind whose schedule holds per-tick arrays
+        overrides it with the arithmetic, so that a protocol asking for days is refused before
+        anything that size is built (protocol.py holds every kind to MAX_RUN_S)."""
+        return self.schedule(model).duration_s
 
     def points(self, model: Any) -> list[SweepPoint] | None:
         """The runs a sweep protocol expands into (each its own seeded run), or None: one run."""

@@ -8,7 +8,7 @@ import math
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, ValidationInfo, field_validator
+from pydantic import Discriminator, Field, Tag, ValidationInfo, field_validator, model_validator
 
 from ..devices.sim.hand import Hand, HandTarget
 from ..yamlio import StrictModel
@@ -27,6 +27,8 @@ from .base import (
 )
 from .free_space import TrackLink
 
+MAX_AMPLITUDES = 1000  # a sweep's amplitudes; each lasts cycles_per_amplitude cycles
+
 
 class AmplitudeRange(StrictModel):
     start: float = Field(gt=0)
@@ -41,9 +43,18 @@ class AmplitudeRange(StrictModel):
             raise ValueError(f"{stop:g} is below start ({start:g})")
         return stop
 
+    @property
+    def count(self) -> int:
+        return int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
+
+    @model_validator(mode="after")
+    def _not_too_many(self) -> AmplitudeRange:
+        if self.count > MAX_AMPLITUDES:
+            raise ValueError(f"makes {self.count} amplitudes; at most {MAX_AMPLITUDES} (take a larger step)")
+        return self
+
     def values(self) -> list[float]:
-        n = int(math.floor((self.stop - self.start) / self.step + 1e-9)) + 1
-        return [self.start + i * self.step for i in range(n)]
+        return [self.start + i * self.step for i in range(self.count)]
 
 
 class ClearanceSweepProtocol(CommonProtocol):
@@ -163,6 +174,11 @@ class ClearanceSweep(Kind):
         if model.stop_on_contact:
             segments.append(Segment(k, k, "the run stops at the first contact"))
         return Schedule(model.sample_hz, k, tuple(segments))
+
+    def duration_s(self, model: ClearanceSweepProtocol) -> float:
+        a = model.amplitudes_deg
+        n = a.count if isinstance(a, AmplitudeRange) else len(a)
+        return (model.settle_ticks + model.ticks(n * model.cycle_s)) / model.sample_hz
 
     def plan(self, model: ClearanceSweepProtocol, rig):
         amps = model.amplitude_list_deg

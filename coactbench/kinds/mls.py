@@ -203,6 +203,9 @@ class Mls(Kind):
         setpoints[start:end] = np.repeat(levels, shift)
         return Schedule(model.sample_hz, end, tuple(segments), setpoints)
 
+    def duration_s(self, model: MlsProtocol) -> float:
+        return (model.settle_ticks + model.length * model.periods * model.ticks(model.shift_period_s)) / model.sample_hz
+
     def plan(self, model: MlsProtocol, rig):
         return {
             "length": model.length,

@@ -227,6 +227,10 @@ class Multisine(Kind):
                 k += block
         return Schedule(model.sample_hz, end, tuple(segments), setpoints)
 
+    def duration_s(self, model: MultisineProtocol) -> float:
+        blocks = len(model.amplitudes_deg) * model.realisations * model.block_periods
+        return (model.settle_ticks + blocks * model.ticks(model.period_s)) / model.sample_hz
+
     def plan(self, model: MultisineProtocol, rig):
         from ..analysis.bla import multisine_rms_deg
 

@@ -133,6 +133,10 @@ class Step(Kind):
             setpoints[levels[-1][0] :] = levels[-1][2]
         return Schedule(model.sample_hz, k, tuple(segments), setpoints)
 
+    def duration_s(self, model: StepProtocol) -> float:
+        holds = len(model.amplitudes_deg) * (2 if model.return_to_zero else 1)
+        return (model.settle_ticks + holds * model.ticks(model.hold_s)) / model.sample_hz
+
     def uncertainty_sources(self, ev):
         """Angles here are the USM encoder's: its count, not the link's."""
         if ev.unit != "deg":
