@@ -47,6 +47,16 @@ class TransferFunction(StrictModel):
             raise ValueError("the leading denominator coefficient must not be 0")
         if len(self.num) > len(self.den):
             raise ValueError("the transfer function must be proper (numerator order <= denominator order)")
+        if len(self.den) > 1:
+            import numpy as np
+
+            poles = np.roots(self.den)
+            if not np.all(np.isfinite(poles)) or np.any(poles.real >= 0):
+                worst = max(poles, key=lambda p: p.real)
+                raise ValueError(
+                    f"the denominator has a pole at {worst.real:.4g}{worst.imag:+.4g}j: a USM + driver model must be "
+                    "stable (every pole in the left half-plane; a pole at 0 has no steady state)"
+                )
         return self
 
     @property

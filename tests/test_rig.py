@@ -97,3 +97,24 @@ def test_bad_rig_yaml(tmp_path):
         f"{path}:3: (document): invalid YAML: a tab character; YAML indents with spaces only"
     ]
     assert math.isfinite(load_rig().config.sim.physics_hz)
+
+
+@pytest.mark.parametrize(
+    "den, words",
+    [
+        ("[1.0, -240.4, 43170.0]", "pole at 120.2+169.5j"),  # unstable: the simulated USM would run away
+        ("[1.0, 240.4, 0.0]", "pole at 0+0j"),  # an integrator: no steady state (the DC gain divided by 0)
+        ("[0.0, 0.0, 1.0]", "leading denominator coefficient must not be 0"),
+    ],
+)
+def test_a_plant_that_is_not_stable_is_refused_at_its_line(den, words):
+    for key in ("usm.transfer_function", "sim.plant"):
+        text = builtin_rig_text()
+        at = text.index(
+            "den: [1.0, 240.4, 43170.0]", text.index("plant:" if key == "sim.plant" else "transfer_function")
+        )
+        bad = text[:at] + f"den: {den}" + text[at + len("den: [1.0, 240.4, 43170.0]") :]
+        with pytest.raises(InputErrors) as info:
+            rig_from_text(bad, "r.yaml")
+        (problem,) = info.value.problems
+        assert problem.startswith(f"r.yaml:{text[:at].count(chr(10)) + 1}: {key}: ") and words in problem, problem
