@@ -23,6 +23,9 @@ MODULES = (
     "calibrate",
     "export",
     "recover",
+    "catalog",
+    "history",
+    "compare",
 )
 
 

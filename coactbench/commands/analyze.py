@@ -77,6 +77,10 @@ def analyze(
             failed.append(path)
         if not as_json:
             _render(read_run(path, with_truth=False), doc)
+    from ..catalog import index_if_present
+
+    for warning in index_if_present(paths):
+        err.print(f"warning: {warning}", markup=False)
     if as_json:
         print(json.dumps({"analyses": documents}, indent=2, allow_nan=False))
     if bad:

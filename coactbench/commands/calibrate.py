@@ -87,6 +87,10 @@ def calibrate(
     except Interrupted as exc:
         raise Interrupted(f"{exc}; resume with `coactbench calibrate --resume {state.folder}`") from None
     done = finish_campaign(state, overdue=overdue if state.allow_overdue else [])
+    from ..catalog import index_if_present
+
+    for warning in index_if_present([state.folder]):
+        err.print(f"warning: {warning}", markup=False)
     _print_results(done.document)
     for path in (done.calibration_path, done.certificate_path, done.rig_path):
         if path is not None:

@@ -100,6 +100,10 @@ def run(
             result = run_protocol(loaded, rig, devices, path, seed=seed, operator=operator, progress=progress)
     else:
         result = run_protocol(loaded, rig, devices, path, seed=seed, operator=operator)
+    from ..catalog import index_if_present
+
+    for warning in index_if_present([result.path]):
+        err.print(f"warning: {warning}", markup=False)
     if result.status != "complete":
         console.print(f"{result.path}", markup=False)
         from ..errors import DeviceError
