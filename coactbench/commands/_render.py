@@ -7,6 +7,7 @@ from typing import Any
 
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from ..formatting import fmt_number
 
@@ -22,11 +23,11 @@ def _fmt(value: Any) -> str:
 
 
 def _kv_table(title: str, rows: list[tuple[str, Any]]) -> Table:
-    table = Table(title=title, title_justify="left", show_header=False, box=None, padding=(0, 2, 0, 0))
+    table = Table(title=Text(title), title_justify="left", show_header=False, box=None, padding=(0, 2, 0, 0))
     table.add_column(style="bold")
     table.add_column(overflow="fold")
     for key, value in rows:
-        table.add_row(key, _fmt(value))
+        table.add_row(key, Text(_fmt(value)))  # a protocol's own text (its name, instructions) is never markup
     return table
 
 
@@ -84,7 +85,7 @@ def render_plan(out: Console, p: dict[str, Any], *, segments: bool = False) -> N
         for col in ("from (s)", "to (s)", "what"):
             table.add_column(col, justify="left" if col == "what" else "right")
         for seg in p["segments"]:
-            table.add_row(f"{seg['start_s']:.3f}", f"{seg['end_s']:.3f}", seg["what"])
+            table.add_row(f"{seg['start_s']:.3f}", f"{seg['end_s']:.3f}", Text(seg["what"]))
         out.print(table)
 
 

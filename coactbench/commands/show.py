@@ -13,6 +13,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 from ..errors import InputError
 from ..storage import read_run, timing_stats
@@ -63,7 +64,7 @@ def show(
         print(json.dumps(out, indent=2, default=str))
         return
     a = run.attrs
-    meta = Table(title=str(run_file), show_header=False, title_justify="left")
+    meta = Table(title=Text(str(run_file)), show_header=False, title_justify="left")
     meta.add_column("key", no_wrap=True)
     meta.add_column("value", overflow="fold")  # hashes in full, folded, rather than cut
     style = STATUS_STYLE.get(run.status, "")
@@ -73,9 +74,9 @@ def show(
         if run.interrupted
         else ""
     )
-    meta.add_row("status", f"[{style}]{status}[/]")
+    meta.add_row("status", Text(status, style=style))
     if a.get("status_reason"):
-        meta.add_row("reason", str(a["status_reason"]))
+        meta.add_row("reason", Text(str(a["status_reason"])))
     for key in (
         "kind",
         "name",
@@ -95,7 +96,7 @@ def show(
         "source_sha256",
     ):
         if key in a:
-            meta.add_row(key, str(a[key]))
+            meta.add_row(key, Text(str(a[key])))  # what users typed (an operator's name) is never markup
     from ..analyze import rig_state, run_rig
 
     try:
@@ -105,12 +106,14 @@ def show(
     if rig is not None:
         state = rig_state(rig)
         model, cal = state["rig_model"], state["rig_calibration"]
-        meta.add_row("model used", f"{model['text']} ({model['source']})")
+        meta.add_row("model used", Text(f"{model['text']} ({model['source']})"))
         meta.add_row(
             "rig calibration",
-            f"{cal['date'] or 'never recorded'}"
-            + (f" by {cal['by']}" if cal["by"] else "")
-            + f"; force zero {', '.join(f'{z:+.4f}' for z in cal['force_tare_n'])} N",
+            Text(
+                f"{cal['date'] or 'never recorded'}"
+                + (f" by {cal['by']}" if cal["by"] else "")
+                + f"; force zero {', '.join(f'{z:+.4f}' for z in cal['force_tare_n'])} N"
+            ),
         )
     if "tare_mean_n" in a:
         axis = rig.force_sensor.axis_index if rig is not None else 2
@@ -126,7 +129,7 @@ def show(
         "tick lateness", f"p50 {timing['p50_ms']:.3f} ms, p99 {timing['p99_ms']:.3f} ms, max {timing['max_ms']:.3f} ms"
     )
     for key in sorted(k for k in a if k.startswith("link_")):
-        meta.add_row(key, str(a[key]))
+        meta.add_row(key, Text(str(a[key])))
     console.print(meta)
     channels = Table(title="channels", title_justify="left")
     for col in ("name", "unit", "shape", "dtype", "min", "max"):
@@ -143,7 +146,7 @@ def show(
         events.add_column(col)
     for e in run.events:
         lvl = {"error": "red", "warning": "yellow"}.get(e.level, "")
-        events.add_row(f"{e.t:.3f}", f"[{lvl}]{e.level}[/]" if lvl else e.level, e.code, e.message.replace("[", r"\["))
+        events.add_row(f"{e.t:.3f}", Text(e.level, style=lvl), e.code, Text(e.message))
     console.print(events)
 
 
@@ -165,7 +168,7 @@ def _show_folder(folder: Path, as_json: bool) -> None:
     if as_json:
         print(json.dumps({"folder": str(folder), "runs": rows}, indent=2, default=str))
         return
-    table = Table(title=f"{folder}: {len(rows)} run file(s)", title_justify="left")
+    table = Table(title=Text(f"{folder}: {len(rows)} run file(s)"), title_justify="left")
     # in a narrow terminal the kind goes first (the file name carries the protocol's name),
     # then the file name gives way (…); never the status or the verdict
     with_kind = console.width >= 100
@@ -178,18 +181,19 @@ def _show_folder(folder: Path, as_json: bool) -> None:
     table.add_column("s", justify="right", no_wrap=True)
     table.add_column("analysis", min_width=12)
     for r in rows:
+        cells: list[Text]
         if "error" in r:
-            cells = [r["file"], "[red]unreadable[/]", "", r["error"].split(" (")[0]]
+            cells = [Text(r["file"]), Text("unreadable", style="red"), Text(""), Text(r["error"].split(" (")[0])]
         else:
             shown = r["analysis"].upper() if r["analysis"] in ("pass", "marginal", "fail") else r["analysis"]
             cells = [
-                r["file"],
-                f"[{STATUS_STYLE.get(r['status'], '')}]{r['status']}[/]",
-                f"{r['duration_s']:.1f}",
-                f"[{ANALYSIS_STYLE[r['analysis']]}]{shown}[/]",
+                Text(r["file"]),
+                Text(r["status"], style=STATUS_STYLE.get(r["status"], "")),
+                Text(f"{r['duration_s']:.1f}"),
+                Text(shown, style=ANALYSIS_STYLE[r["analysis"]]),
             ]
         if with_kind:
-            cells.insert(1, r.get("kind", ""))
+            cells.insert(1, Text(r.get("kind", "")))
         table.add_row(*cells)
     console.print(table)
     waiting = sum(r.get("analysis") in ("stale", "not analysed") for r in rows)

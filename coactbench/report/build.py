@@ -338,15 +338,17 @@ def write_report(
 ) -> ReportWritten:
     """Load every run (all checked before anything is written), render, write out_path atomically."""
     start = time.perf_counter()
+    out_path = Path(out_path)
+    if out_path.is_dir():
+        raise InputError(f"{out_path}: is a folder; give the report's file name, e.g. {out_path / 'report.html'}")
+    if out_path.parent and not out_path.parent.exists():
+        raise InputError(f"{out_path}: the folder {out_path.parent} does not exist")
     unique: list[Path] = []
     for p in run_paths:
         if Path(p).resolve() not in [u.resolve() for u in unique]:
             unique.append(Path(p))
     runs = [load_report_run(p, allow_modified) for p in unique]
     html = render_report(runs, created_utc=created_utc)
-    out_path = Path(out_path)
-    if out_path.parent and not out_path.parent.exists():
-        raise InputError(f"{out_path}: the folder {out_path.parent} does not exist")
     write_text_atomic(out_path, html)
     return ReportWritten(
         out_path,

@@ -112,3 +112,15 @@ def test_a_failed_verdict_exits_3_after_writing_the_report(tmp_path, capsys):
     assert "a limit failed" in _error_line(captured.err) and str(out) in captured.err
     page = out.read_text(encoding="utf-8")
     assert '<span class="outcome fail">FAIL</span>' in page and "At least one result failed its limit." in page
+
+
+def test_an_output_that_is_a_folder_is_a_one_line_error(step_copy, tmp_path, capsys):
+    assert main(["analyze", str(step_copy)]) == 0
+    capsys.readouterr()
+    folder = tmp_path / "out"
+    folder.mkdir()
+    assert main(["report", str(step_copy), "-o", str(folder)]) == 2
+    line = _error_line(capsys.readouterr().err)
+    assert line == f"error: {folder}: is a folder; give the report's file name, e.g. {folder / 'report.html'}"
+    assert list(folder.iterdir()) == []  # nothing written, no temporary file left
+    assert not list(tmp_path.glob(".out.*"))

@@ -1,0 +1,30 @@
+"""`coactbench show`: what users typed is shown as they typed it, never read as Rich markup."""
+
+from __future__ import annotations
+
+import shutil
+
+import h5py
+import pytest
+
+from coactbench.cli import main
+
+
+@pytest.mark.parametrize("operator", ["[/]", "[bold]ana[/bold]", "[link=x]y", "a [red]b"])
+def test_markup_in_an_operators_name_is_shown_as_text(example_run, tmp_path, capsys, operator):
+    path = tmp_path / "step.h5"
+    shutil.copyfile(example_run("step"), path)
+    with h5py.File(path, "r+") as f:  # as `run --operator` records it
+        f.attrs["operator"] = operator
+    assert main(["show", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert any(line.strip("│ ").startswith("operator") and operator in line for line in out.splitlines()), out
+
+
+def test_a_folder_listing_with_markup_in_a_file_name(example_run, tmp_path, monkeypatch, capsys):
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    shutil.copyfile(example_run("step"), runs / "[bold]x.h5")
+    monkeypatch.chdir(tmp_path)
+    assert main(["show"]) == 0
+    assert "[bold]x.h5" in capsys.readouterr().out
