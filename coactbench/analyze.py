@@ -32,8 +32,13 @@ ANALYSIS_FORMAT_VERSION = 1
 @dataclass(frozen=True)
 class Verdict:
     limit: dict[str, float | None]
-    outcome: str  # pass | fail | marginal
+    outcome: str  # pass | fail | marginal | incomplete
     why: str = ""
+    statistic: str = ""  # what was judged: "the value", or "every one of the 10 steps"
+
+
+# the worst first: a run that did not finish is judged no better than incomplete, never pass
+OUTCOME_ORDER = ("fail", "incomplete", "marginal", "pass")
 
 
 @dataclass(frozen=True)
@@ -44,10 +49,16 @@ class RunAnalysis:
     warnings: tuple[str, ...] = ()
     notes: tuple[str, ...] = ()
     rig_state: dict[str, Any] = field(default_factory=dict)  # the model and calibration it used (rig_state)
+    complete: bool = True  # the run's status was complete
 
     @property
     def failed(self) -> bool:
         return any(v.outcome == "fail" for v in self.verdicts.values())
+
+    @property
+    def incomplete(self) -> bool:
+        """Not failed, but the run did not finish: its verdict is never a pass."""
+        return not self.complete and not self.failed
 
 
 def run_rig(run: RunData) -> RigConfig:
@@ -62,23 +73,62 @@ def run_protocol_model(run: RunData, rig: RigConfig):
     return protocol_from_text(run.protocol_yaml, rig, f"{run.path}:/protocol").model
 
 
-def judge(results: dict[str, Result], limits: dict) -> dict[str, Verdict]:
-    """Each limit against its result: fail outside [min, max]; marginal within `marginal` of a bound."""
+def _outcome(value: Any, limit) -> str:
+    """fail outside [min, max] (or no number); marginal within `marginal` of a bound; else pass."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        return "fail"
+    lo, hi, band = limit.min, limit.max, limit.marginal or 0.0
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        return "fail"
+    if band and ((lo is not None and value < lo + band) or (hi is not None and value > hi - band)):
+        return "marginal"
+    return "pass"
+
+
+def _judge_each(result: Result, limit, bounds: dict) -> Verdict:
+    """A summary's limit judged on every item it summarises; the worst item named."""
+    items = list(result.each or ())
+
+    def beyond(v: Any) -> float:
+        """How far past (positive) or inside (negative) its nearest bound a value lies."""
+        if not isinstance(v, (int, float)) or not math.isfinite(v):
+            return math.inf
+        return max(
+            v - limit.max if limit.max is not None else -math.inf, limit.min - v if limit.min is not None else -math.inf
+        )
+
+    # the worst outcome, and among those the value furthest past (or nearest to) its bound
+    rank, _, label, value = min((OUTCOME_ORDER.index(_outcome(v, limit)), -beyond(v), lab, v) for lab, v in items)
+    statistic = f"each of the {len(items)} values it summarises" + (
+        f" ({result.statistic})" if result.statistic else ""
+    )
+    shown = "no value" if not isinstance(value, (int, float)) else f"{value:.4g} {result.unit}".strip()
+    outcome = OUTCOME_ORDER[rank]
+    why = "" if outcome == "pass" else f"{label}: {shown}"
+    return Verdict(bounds, outcome, why, statistic)
+
+
+def judge(results: dict[str, Result], limits: dict, complete: bool = True) -> dict[str, Verdict]:
+    """Each limit against its result: fail outside [min, max]; marginal within `marginal` of a bound.
+
+    A result that summarises items (Result.each: a median of steps) is judged on every item, and
+    the verdict names the worst. A run that is not complete is judged no better than
+    `incomplete`: a pass on part of a run is not a pass.
+    """
     verdicts = {}
     for name, limit in limits.items():
         bounds = {"min": limit.min, "max": limit.max, "marginal": limit.marginal}
         result = results.get(name)
-        value = result.value if result is not None else None
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-            verdicts[name] = Verdict(bounds, "fail", "no value to judge")
-            continue
-        lo, hi, band = limit.min, limit.max, limit.marginal or 0.0
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            verdicts[name] = Verdict(bounds, "fail")
-        elif band and ((lo is not None and value < lo + band) or (hi is not None and value > hi - band)):
-            verdicts[name] = Verdict(bounds, "marginal")
+        if result is not None and result.each:
+            verdict = _judge_each(result, limit, bounds)
         else:
-            verdicts[name] = Verdict(bounds, "pass")
+            value = result.value if result is not None else None
+            outcome = _outcome(value, limit)
+            no_value = not isinstance(value, (int, float)) or isinstance(value, bool)
+            verdict = Verdict(bounds, outcome, "no value to judge" if no_value else "", "the value")
+        if not complete and verdict.outcome in ("pass", "marginal"):
+            verdict = Verdict(bounds, "incomplete", "the run did not finish: judged on part of it", verdict.statistic)
+        verdicts[name] = verdict
     return verdicts
 
 
@@ -139,20 +189,22 @@ def analyze_run(run: RunData, allow_modified: bool = False) -> RunAnalysis:
     return RunAnalysis(
         protocol.kind,
         analyzed.results,
-        judge(analyzed.results, protocol.limits),
+        judge(analyzed.results, protocol.limits, complete=run.status == "complete"),
         tuple(warnings),
         analyzed.notes,
         rig_state(rig),
+        complete=run.status == "complete",
     )
 
 
-def overall_outcome(verdicts: dict[str, Any]) -> str:
-    """The worst outcome of an analysis file's verdicts: fail, marginal, pass, or none (no limits)."""
+def overall_outcome(verdicts: dict[str, Any], status: str = "complete") -> str:
+    """The worst outcome of an analysis file's verdicts: fail, incomplete, marginal, pass, or none (no
+    limits). A run that is not complete is incomplete unless something failed, limits or none."""
     outcomes = {v.get("outcome") for v in verdicts.values() if isinstance(v, dict)}
-    for outcome in ("fail", "marginal", "pass"):
-        if outcome in outcomes:
-            return outcome
-    return "none"
+    worst = next((o for o in OUTCOME_ORDER if o in outcomes), "none")
+    if status != "complete" and worst != "fail":
+        return "incomplete"
+    return worst
 
 
 def read_analysis_file(run_path: Path | str) -> dict[str, Any] | None:
@@ -199,7 +251,12 @@ def analysis_document(run: RunData, analysis: RunAnalysis) -> dict[str, Any]:
         "created_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "results": {name: r.as_json() for name, r in analysis.results.items()},
         "verdicts": {
-            name: {"limit": v.limit, "outcome": v.outcome, **({"why": v.why} if v.why else {})}
+            name: {
+                "limit": v.limit,
+                "outcome": v.outcome,
+                **({"why": v.why} if v.why else {}),
+                **({"statistic": v.statistic} if v.statistic else {}),
+            }
             for name, v in analysis.verdicts.items()
         },
         "warnings": list(analysis.warnings),
@@ -248,7 +305,7 @@ def folder_listing(folder: Path) -> list[dict]:
         a = run.attrs
         doc = current_analysis(run)
         if doc is not None:
-            analysis = overall_outcome(doc.get("verdicts", {})).replace("none", "no limits")
+            analysis = overall_outcome(doc.get("verdicts", {}), run.status).replace("none", "no limits")
         else:
             analysis = "stale" if analysis_path(path).exists() else "not analysed"
         rows.append(

@@ -11,7 +11,11 @@ import pytest
 from scipy import signal
 
 from coactbench.analysis.sysid import fit_percent
+from coactbench.analyze import judge
 from coactbench.cli import main
+from coactbench.kinds.base import Limit, Result
+from coactbench.protocol import load_protocol
+from coactbench.rig import load_rig
 from coactbench.storage import analysis_path, read_run
 from tests.conftest import PROTOCOLS as PROTOCOLS_DIR
 
@@ -292,11 +296,15 @@ def test_an_aborted_run_is_analyzed_with_a_warning(tmp_path, capsys):
     out = tmp_path / "tight.h5"
     assert main(["run", str(protocol), "-o", str(out), "-q"]) == 1
     capsys.readouterr()
-    assert main(["analyze", str(out)]) == 0
+    # a run that did not finish is never a pass: exit 3 unless --allow-incomplete
+    assert main(["analyze", str(out)]) == 3
     captured = capsys.readouterr()
     assert "status is aborted" in captured.err
+    assert "incomplete: " in captured.err and "--allow-incomplete" in captured.err
     doc = json.loads(analysis_path(out).read_text())
     assert doc["status"] == "aborted" and doc["warnings"][0].startswith("the run's status is aborted")
+    assert {v["outcome"] for v in doc["verdicts"].values()} <= {"incomplete", "fail"}
+    assert main(["analyze", str(out), "--allow-incomplete"]) == 0
 
 
 def test_no_argument_analyses_only_runs_lacking_a_current_analysis(tmp_path, monkeypatch, capsys):
@@ -322,3 +330,33 @@ def test_overall_outcome_is_the_worst():
     assert overall_outcome({}) == "none"
     assert overall_outcome({"a": {"outcome": "pass"}, "b": {"outcome": "marginal"}}) == "marginal"
     assert overall_outcome({"a": {"outcome": "fail"}, "b": {"outcome": "marginal"}}) == "fail"
+
+
+def test_a_step_limit_is_judged_on_every_step_and_names_the_worst(example_run, tmp_path, capsys):
+    """On the linear rig the steps' errors are 3.2-4.3 %: their median (3.8 %) passes 4.1 %, four steps do not."""
+    run = read_run(example_run("step"))
+    loaded = load_protocol(PROTOCOLS_DIR / "step.yaml", load_rig("paper-usm-linear").config)
+    analyzed = loaded.kind.analyze(run, loaded.model, load_rig("paper-usm-linear").config)
+    errors = [s["steady_state_error_percent"] for s in analyzed.results["steps"].value]
+    assert analyzed.results["steady_state_error_percent"].value < 4.1 < max(errors)
+    limit = Limit(max=4.1)
+    (verdict,) = judge(analyzed.results, {"steady_state_error_percent": limit}).values()
+    assert verdict.outcome == "fail"
+    worst = int(np.argmax(errors)) + 1
+    assert verdict.why.startswith(f"step {worst} (") and f"{max(errors):.4g} %" in verdict.why
+    assert verdict.statistic == "each of the 10 values it summarises (the median of 10 steps)"
+    # a single-valued result is judged on the value, and says so
+    (plain,) = judge({"x": Result(1.0, "N")}, {"x": Limit(max=2)}).values()
+    assert (plain.outcome, plain.statistic) == ("pass", "the value")
+
+
+def test_an_incomplete_run_is_never_a_pass():
+    from coactbench.analyze import overall_outcome
+
+    results = {"x": Result(1.0, "N")}
+    (verdict,) = judge(results, {"x": Limit(max=2)}, complete=False).values()
+    assert verdict.outcome == "incomplete" and "did not finish" in verdict.why
+    (failed,) = judge(results, {"x": Limit(max=0.5)}, complete=False).values()
+    assert failed.outcome == "fail"  # a failure stays a failure
+    assert overall_outcome({}, "aborted") == "incomplete"  # no limits, and still not a pass
+    assert overall_outcome({"x": {"outcome": "fail"}}, "aborted") == "fail"

@@ -11,7 +11,7 @@ from rich.text import Text
 
 from ..formatting import fmt_number
 
-OUTCOME_STYLE = {"pass": "green", "fail": "bold red", "marginal": "yellow"}
+OUTCOME_STYLE = {"pass": "green", "fail": "bold red", "marginal": "yellow", "incomplete": "bold magenta"}
 
 
 def _fmt(value: Any) -> str:

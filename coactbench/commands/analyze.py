@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from ..analyze import analysis_document, analysis_is_current, analyze_run, verify_samples
+from ..analyze import RunAnalysis, analysis_document, analysis_is_current, analyze_run, verify_samples
 from ..errors import InputError, LimitFailed
 from ..formatting import fmt_number
 from ..lti import format_tf
@@ -45,6 +45,9 @@ def analyze(
     allow_modified: bool = typer.Option(
         False, "--allow-modified", help="Analyse runs whose samples no longer match their recorded SHA-256."
     ),
+    allow_incomplete: bool = typer.Option(
+        False, "--allow-incomplete", help="Exit 0 for runs that did not finish (their verdict stays INCOMPLETE)."
+    ),
 ) -> None:
     """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json.
 
@@ -63,18 +66,20 @@ def analyze(
         paths, bad = _pending_runs(Path("runs"))
     if not paths and not bad and not as_json:
         console.print("nothing to analyse: every run in runs/ has a current analysis")
-    documents, failed = [], []
+    documents, failed, incomplete = [], [], []
     for path in paths:
         try:
-            doc, limit_failed = _analyse_one(path, allow_modified)
+            doc, analysis = _analyse_one(path, allow_modified)
         except InputError as exc:
             if run_files:
                 raise
             bad.append(str(exc))
             continue
         documents.append(doc)
-        if limit_failed:
+        if analysis.failed:
             failed.append(path)
+        elif analysis.incomplete:
+            incomplete.append(path)
         if not as_json:
             _render(read_run(path, with_truth=False), doc)
     from ..catalog import index_if_present
@@ -89,9 +94,14 @@ def analyze(
         raise InputError(f"{len(bad)} run file(s) in runs/ could not be analysed (listed above); the others were")
     if failed:
         raise LimitFailed(f"a limit failed in {', '.join(str(p) for p in failed)}")
+    if incomplete and not allow_incomplete:
+        raise LimitFailed(
+            f"incomplete: {', '.join(str(p) for p in incomplete)} did not finish, so no verdict passes "
+            f"(give --allow-incomplete to exit 0)"
+        )
 
 
-def _analyse_one(path: Path, allow_modified: bool) -> tuple[dict, bool]:
+def _analyse_one(path: Path, allow_modified: bool) -> tuple[dict, RunAnalysis]:
     run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
     try:
         analysis = analyze_run(run, allow_modified)
@@ -99,7 +109,7 @@ def _analyse_one(path: Path, allow_modified: bool) -> tuple[dict, bool]:
         raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
     doc = analysis_document(run, analysis)
     write_json_atomic(analysis_path(run.path), doc)
-    return doc, analysis.failed
+    return doc, analysis
 
 
 def _fmt(value) -> str:
@@ -146,6 +156,16 @@ def _render(run, doc) -> None:
     for row in rows:
         table.add_row(*(row[i] for i in shown))
     console.print(table)
+    # what each verdict judged: a median's limit is judged on every step, and the worst is named
+    for name, verdict in doc["verdicts"].items():
+        statistic = verdict.get("statistic", "")
+        if verdict["outcome"] != "pass" or statistic not in ("", "the value"):
+            why = verdict.get("why")
+            console.print(
+                f"{name}: {verdict['outcome'].upper()}, judged on {statistic or 'the value'}"
+                + (f"; {why}" if why else ""),
+                markup=False,
+            )
     # identified models as one line `model clearance --tf` reads back
     for name, r in doc["results"].items():
         m = r["value"]

@@ -161,11 +161,18 @@ class ResultSpec:
 
 @dataclass(frozen=True)
 class Result:
-    """One named result: a value (number, or structured data with unit ""), its unit, a 95 % interval."""
+    """One named result: a value (number, or structured data with unit ""), its unit, a 95 % interval.
+
+    A value that summarises several (the median of a run's steps) carries them in `each`, as
+    (label, value) pairs, and says which statistic it is in `statistic`: a limit on it is then
+    judged on every one of them (analyze.judge), and the verdict names the worst.
+    """
 
     value: Any
     unit: str
     ci95: tuple[float, float] | None = None
+    each: tuple[tuple[str, float | None], ...] | None = None
+    statistic: str = ""
 
     def as_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"value": jsonable(self.value), "unit": self.unit}

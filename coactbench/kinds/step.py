@@ -154,7 +154,18 @@ class Step(Kind):
         s = run.samples
         a = step_metrics(s["t"], s["command"], s["constraint"], rig.usm.encoder_resolution_deg)
         rows = [{"t_s": m.t_command_s, **{key: getattr(m, key) for key in _PER_STEP[1:]}} for m in a.steps]
-        results = {spec.name: Result(getattr(a, spec.name), spec.unit) for spec in self.results if spec.unit}
+        labels = [f"step {i} ({m.amplitude_deg:+g} deg at {m.t_command_s:.3f} s)" for i, m in enumerate(a.steps, 1)]
+        results = {
+            spec.name: Result(
+                getattr(a, spec.name),
+                spec.unit,
+                # the median summarises the steps; a limit on it is judged on every step
+                each=tuple(zip(labels, (getattr(m, spec.name) for m in a.steps))),
+                statistic=f"the median of {len(a.steps)} steps",
+            )
+            for spec in self.results
+            if spec.unit
+        }
         results["steps"] = Result(rows, "")
         return Analyzed(results, tuple(a.warnings))
 

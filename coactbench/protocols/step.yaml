@@ -11,4 +11,4 @@ hold_s: 0.3
 return_to_zero: true
 limits:
   delay_s: {max: 0.010}
-  steady_state_error_percent: {max: 6, marginal: 1}
+  steady_state_error_percent: {max: 10, marginal: 2}  # judged on every step: it varies with the amplitude (Fig. 3)

@@ -32,7 +32,7 @@ from .plotting import FigureContext, FigureSvg, Table
 
 MAX_EVENTS = 200
 COMPLETE = "complete"
-OUTCOMES = ("pass", "marginal", "fail")
+OUTCOMES = ("pass", "marginal", "incomplete", "fail")
 
 
 @dataclass
@@ -232,7 +232,7 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
         "status": status,
         "status_ok": status == COMPLETE,
         "reason": _text(a.get("status_reason")),
-        "outcome": overall_outcome(verdicts),
+        "outcome": overall_outcome(verdicts, status),
         "counts": {
             o: sum(1 for v in verdicts.values() if isinstance(v, dict) and v.get("outcome") == o) for o in OUTCOMES
         },

@@ -155,12 +155,12 @@ def test_sigkill_after_3_s_keeps_every_sample_older_than_1_s(tmp_path):
     # and `show` reads it, reporting it as interrupted
     shown = subprocess.run([sys.executable, "-m", "coactbench.cli", "show", str(out)], capture_output=True, text=True)
     assert shown.returncode == 0 and "interrupted" in shown.stdout
-    # and `analyze` works on what was kept, saying the run was interrupted
+    # and `analyze` works on what was kept, saying the run was interrupted: its verdict is incomplete (exit 3)
     analyzed = subprocess.run(
         [sys.executable, "-m", "coactbench.cli", "analyze", str(out)], capture_output=True, text=True
     )
-    assert analyzed.returncode == 0, analyzed.stderr
-    assert "status is interrupted" in analyzed.stderr
+    assert analyzed.returncode == 3, analyzed.stderr
+    assert "status is interrupted" in analyzed.stderr and "incomplete: " in analyzed.stderr
     # the fixed-width live table's events read back coded
     assert run.events and all(e.code in EVENT_CODES for e in run.events)
 
