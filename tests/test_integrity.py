@@ -99,3 +99,10 @@ def test_analyze_of_runs_analyses_every_good_run_and_lists_the_bad_ones(example_
     assert "2 run file(s) in runs/ could not be analysed" in err
     # a second pass has nothing new to analyse, and still names the bad ones
     assert main(["analyze"]) == 2
+
+
+def test_analyze_of_an_empty_runs_folder_says_it_is_empty(tmp_path, monkeypatch, capsys):
+    (tmp_path / "runs").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert main(["analyze"]) == 0
+    assert capsys.readouterr().out.strip() == "nothing to analyse: runs/ holds no run files"

@@ -65,7 +65,12 @@ def analyze(
     else:
         paths, bad = _pending_runs(Path("runs"))
     if not paths and not bad and not as_json:
-        console.print("nothing to analyse: every run in runs/ has a current analysis")
+        empty = not run_files and not run_files_in(Path("runs"))
+        console.print(
+            "nothing to analyse: runs/ holds no run files"
+            if empty
+            else "nothing to analyse: every run in runs/ has a current analysis"
+        )
     documents, failed, incomplete = [], [], []
     for path in paths:
         try:
