@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import Any
 
 import typer
 from rich.console import Console
@@ -22,7 +23,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
-_state = {"debug": False}
+_state: dict[str, Any] = {"debug": False}
 
 
 def _print_version(value: bool) -> None:
@@ -43,20 +44,34 @@ def _main(
     _state["debug"] = debug
 
 
-def _register() -> None:
-    # main() may be called many times in one process (tests); register the commands once
-    if _state.get("registered"):
-        return
-    from .commands import register_all
+def _command_of(args: list[str]) -> str | None:
+    """The command a command line names (its first word that is not a root option), if any."""
+    return next((a for a in args if not a.startswith("-")), None)
 
-    register_all(app)
-    _state["registered"] = True
+
+def _register(args: list[str]) -> None:
+    """Import the command modules this command line needs: only the named command's (`--version`
+    needs none), so that a command does not pay for every other's imports; all of them for the
+    root's help, or a name that is no command (click then lists them all). main() may be called
+    many times in one process (tests): each module registers once."""
+    from .commands import MODULES, register
+
+    done: set[str] = _state.setdefault("registered", set())
+    if args and args[0] == "--version":
+        return
+    name = _command_of(args)
+    module = {"import": "importer"}.get(name or "", name)
+    wanted = [module] if module in MODULES else list(MODULES)
+    for m in wanted:
+        if m not in done:
+            register(app, m)
+            done.add(m)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    _register()
     args = sys.argv[1:] if argv is None else list(argv)
+    _register(args)
     debug = "--debug" in args
     try:
         # standalone mode: click itself reports usage errors (exit 2) and --help

@@ -23,3 +23,27 @@ def test_no_command_shows_the_commands(capsys):
 def test_an_unknown_command_is_a_usage_error(capsys):
     assert main(["frobnicate"]) == 2
     assert "frobnicate" in capsys.readouterr().err
+
+
+def test_a_command_imports_only_its_own_module_and_version_none():
+    """Start-up pays only for what the command line needs (a fresh interpreter, as the console script)."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys; from coactbench.cli import main; code = main(sys.argv[1:]); "
+        "mods = sorted(m for m in sys.modules if m.startswith('coactbench.commands.')); "
+        "print(code, 'numpy' in sys.modules, ' '.join(mods))"
+    )
+
+    def loaded(*args: str) -> tuple[str, str, set[str]]:
+        out = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True, text=True, check=True)
+        code, numpy, *mods = out.stdout.strip().splitlines()[-1].split(" ")
+        return code, numpy, set(mods)
+
+    code, numpy, mods = loaded("--version")
+    assert (code, numpy, mods) == ("0", "False", set())
+    code, _, mods = loaded("recover", "--help")
+    assert code == "0" and mods == {"coactbench.commands.recover"}
+    code, _, mods = loaded("--help")  # the root's help lists every command
+    assert code == "0" and "coactbench.commands.run" in mods and "coactbench.commands.compare" in mods

@@ -29,6 +29,6 @@ MODULES = (
 )
 
 
-def register_all(app: typer.Typer) -> None:
-    for name in MODULES:
-        importlib.import_module(f"{__name__}.{name}").register(app)
+def register(app: typer.Typer, name: str) -> None:
+    """Register one command module's commands (it is imported only now)."""
+    importlib.import_module(f"{__name__}.{name}").register(app)
