@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 
 from . import kinds
-from .errors import InputError
+from .errors import InputError, Interrupted
 from .protocol import LoadedProtocol, load_protocol, protocol_from_text
 from .rig import Rig
 from .storage import MODE_EXCITATION, MODE_FREE, RunWriter
@@ -352,8 +352,15 @@ def import_csv(
                 int(mode[k]),
                 0.0,
             )
-    except BaseException:
-        writer.close("failed", "the import was interrupted")
+    except BaseException as exc:
+        # an import either writes the whole run or nothing: no partial file is left to look like data
+        try:
+            writer.close("failed", "the import was interrupted")
+        except Exception:
+            pass  # the disk that failed the append may fail the close too: the file goes either way
+        out.unlink(missing_ok=True)
+        if isinstance(exc, KeyboardInterrupt):
+            raise Interrupted(f"{csv_path}: the import was interrupted; nothing was written") from None
         raise
     writer.close("complete", "")
     return out

@@ -93,6 +93,36 @@ def test_missing_force_axes_read_as_zero(tmp_path, capsys):
     assert "free.csv" in shown and digest[:40] in shown.replace("│", "").replace(" ", "").replace("\n", "")
 
 
+@pytest.mark.parametrize(
+    "fault, code, words",
+    [
+        (KeyboardInterrupt, 130, "the import was interrupted; nothing was written"),
+        (OSError(28, "No space left on device"), 1, "No space left on device"),
+    ],
+)
+def test_an_import_stopped_half_way_leaves_no_file(tmp_path, capsys, monkeypatch, fault, code, words):
+    """Ctrl-C (or a full disk) in the middle of the rows: one line, the exit code, and no partial run file."""
+    from coactbench.storage import RunWriter
+
+    rows = ["t,link,force_z"] + [f"{k * 0.001:.3f},{0.022 * (k // 10)},0.3" for k in range(3000)]
+    csv_path = tmp_path / "free.csv"
+    csv_path.write_text("\n".join(rows) + "\n")
+    real_append = RunWriter.append
+    calls = {"n": 0}
+
+    def append(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 1500:
+            raise fault
+        return real_append(self, *args, **kwargs)
+
+    monkeypatch.setattr(RunWriter, "append", append)
+    out = tmp_path / "free.h5"
+    assert main(["import", str(csv_path), "--kind", "free_space", "-o", str(out)]) == code
+    assert words in capsys.readouterr().err
+    assert not out.exists() and list(tmp_path.iterdir()) == [csv_path]
+
+
 def test_bad_mapping_is_input_error(tmp_path, capsys):
     csv_path = tmp_path / "x.csv"
     csv_path.write_text("a,b\n1,2\n")
