@@ -5,7 +5,7 @@ that bounds, and the force at which the USM slips."""
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator
@@ -37,22 +37,23 @@ class WallOperator(Operator):
     hold_s: float = Field(1.0, ge=0)
 
 
-class VirtualWallProtocol(CommonProtocol):
-    kind: Literal["virtual_wall"]
-    operator: WallOperator = WallOperator()
-    side: Literal["positive", "negative"] = "positive"  # before wall_deg: its validator reads it
-    wall_deg: float
-    virtual_stiffness_n_per_mm: float | None = Field(None, gt=0)
+def wall_on_its_side(wall_deg: float, info: ValidationInfo) -> float:
+    """wall_deg's validator for a protocol with `side` before it (virtual_wall, z_width)."""
+    side = info.data.get("side")
+    if side is not None and (side == "positive") != (wall_deg > 0):
+        raise ValueError(
+            f"{wall_deg:g} deg is not on the {side} side (side: {side}); give wall_deg that sign or change side"
+        )
+    return wall_deg
 
-    @field_validator("wall_deg")
-    @classmethod
-    def _side(cls, wall_deg: float, info: ValidationInfo) -> float:
-        side = info.data.get("side")
-        if side is not None and (side == "positive") != (wall_deg > 0):
-            raise ValueError(
-                f"{wall_deg:g} deg is not on the {side} side (side: {side}); give wall_deg that sign or change side"
-            )
-        return wall_deg
+
+class WallSide:
+    """The wall's sign and the hand's approach, for a protocol with side, wall_deg and an operator's
+    approach_speed_deg_s (virtual_wall, z_width): a mixin, so it adds no fields."""
+
+    side: Any
+    wall_deg: Any
+    operator: Any
 
     @property
     def sign(self) -> float:
@@ -61,6 +62,16 @@ class VirtualWallProtocol(CommonProtocol):
     @property
     def approach_s(self) -> float:
         return abs(self.wall_deg) / self.operator.approach_speed_deg_s
+
+
+class VirtualWallProtocol(WallSide, CommonProtocol):
+    kind: Literal["virtual_wall"]
+    operator: WallOperator = WallOperator()
+    side: Literal["positive", "negative"] = "positive"  # before wall_deg: its validator reads it
+    wall_deg: float
+    virtual_stiffness_n_per_mm: float | None = Field(None, gt=0)
+
+    _side = field_validator("wall_deg")(wall_on_its_side)
 
     @property
     def push_s(self) -> float:

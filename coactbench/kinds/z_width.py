@@ -40,7 +40,7 @@ from .base import (
     SweepPoint,
     settle_segment,
 )
-from .virtual_wall import WallHand
+from .virtual_wall import WallHand, WallSide, wall_on_its_side
 
 RELEASE_S = 0.3  # the hand lets go over this long at the end of each point
 CONTACT_SETTLE_S = 0.05  # the impact's own ringing (the contact spring) is left out of the oscillation measure
@@ -94,7 +94,7 @@ class ZWidthPoint(StrictModel):
     grip: str
 
 
-class ZWidthProtocol(CommonProtocol):
+class ZWidthProtocol(WallSide, CommonProtocol):
     kind: Literal["z_width"]
     operator: ZWidthOperator = ZWidthOperator()
     side: Literal["positive", "negative"] = "positive"  # before wall_deg: its validator reads it
@@ -106,13 +106,7 @@ class ZWidthProtocol(CommonProtocol):
     criteria: Criteria = Criteria()
     point: ZWidthPoint | None = None
 
-    @field_validator("wall_deg")
-    @classmethod
-    def _side(cls, wall_deg: float, info: ValidationInfo) -> float:
-        side = info.data.get("side")
-        if side is not None and (side == "positive") != (wall_deg > 0):
-            raise ValueError(f"{wall_deg:g} deg is not on the {side} side (side: {side})")
-        return wall_deg
+    _side = field_validator("wall_deg")(wall_on_its_side)
 
     @field_validator("stiffness_n_per_mm", "damping_n_s_per_m")
     @classmethod
@@ -132,14 +126,6 @@ class ZWidthProtocol(CommonProtocol):
             if not name or not all(c.isalnum() or c in "-_" for c in name):
                 raise ValueError(f"{name!r} is not a grip name (letters, digits, - and _)")
         return grips
-
-    @property
-    def sign(self) -> float:
-        return 1.0 if self.side == "positive" else -1.0
-
-    @property
-    def approach_s(self) -> float:
-        return abs(self.wall_deg) / self.operator.approach_speed_deg_s
 
     @property
     def push_s(self) -> float:
