@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import linalg, optimize, signal
+from scipy import linalg
 
 if TYPE_CHECKING:  # pragma: no cover
     import control
@@ -95,6 +95,8 @@ def cutoff_hz(num: ArrayLike, den: ArrayLike, *, f_max_hz: float = 1e5) -> float
     i = below[0]
     if i == 0:
         return float(grid[0])
+    from scipy import optimize
+
     return float(optimize.brentq(excess, grid[i - 1], grid[i], xtol=1e-10, rtol=1e-12))
 
 
@@ -199,6 +201,26 @@ def expm(m: np.ndarray) -> np.ndarray:
     so the hand version is gone (it lives on in the benchmark, for the comparison).
     """
     return linalg.expm(m)
+
+
+def tf2ss(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A, B, C, D of num/den in controllable canonical form: scipy.signal.tf2ss's realisation
+    (tested against it), without importing scipy.signal (0.6 s) on the simulator's path."""
+    den_a = np.atleast_1d(np.asarray(den, dtype=float))
+    num_a = np.atleast_1d(np.asarray(num, dtype=float)) / den_a[0]
+    den_a = den_a / den_a[0]
+    n = den_a.size - 1
+    num_a = np.concatenate((np.zeros(n + 1 - num_a.size), num_a))
+    d = np.array([[num_a[0]]])
+    if n == 0:
+        return np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), d  # a static gain, as scipy gives it
+    a = np.zeros((n, n))
+    a[0, :] = -den_a[1:]
+    a[1:, :-1] = np.eye(n - 1)
+    b = np.zeros((n, 1))
+    b[0, 0] = 1.0
+    c = (num_a[1:] - num_a[0] * den_a[1:]).reshape(1, n)
+    return a, b, c, d
 
 
 def zoh(a: np.ndarray, b: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -363,6 +385,8 @@ class HeldFilter:
 
     def apply(self, num: ArrayLike, x: np.ndarray) -> np.ndarray:
         b, a = self.coefficients(num)
+        from scipy import signal  # heavy to import: only the identification filters
+
         return signal.lfilter(b, a, x)
 
 
@@ -448,6 +472,8 @@ def first_reach_s(num: ArrayLike, den: ArrayLike, delay_s: float, *, horizon_s: 
 
     def below(time_s: float) -> float:
         return float(step_response(num, den, 0.0, np.array([time_s]))[0] - final)
+
+    from scipy import optimize
 
     crossing = optimize.brentq(below, t[i - 1], t[i], xtol=1e-12, rtol=1e-12)
     return float(crossing + delay_s)

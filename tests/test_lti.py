@@ -288,3 +288,19 @@ def test_parse_reads_the_coefficient_lists_and_the_reports_unicode():
     for bad in ("1 2 3", "(s + ) / (s + 1)", "(1) / (s + x)"):
         with pytest.raises(ValueError):
             lti.parse_tf(bad)
+
+
+@pytest.mark.parametrize(
+    "num, den",
+    [
+        ([179.2, 41386.0], [1.0, 240.4, 43170.0]),
+        ([2.0, 3.0, 4.0], [2.0, 5.0, 1.0]),
+        ([5.0], [1.0, 2.0]),
+        ([1.0], [3.0]),
+        ([1.0, 2.0], [1.0, 3.0, 3.0, 1.0]),
+    ],
+)
+def test_tf2ss_is_scipys_realisation(num, den):
+    for got, want in zip(lti.tf2ss(num, den), signal.tf2ss(num, den)):
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)

@@ -12,13 +12,26 @@ Decision 0014 says why SQLAlchemy Core, which driver, and how indexing stays fas
 
 from __future__ import annotations
 
-import os
-from collections.abc import Iterable
-from pathlib import Path
+import importlib
+from typing import Any
 
-from ..errors import InputError
-from .query import Filters, find, series
-from .store import DEFAULT_PATH, ENV, IndexReport, catalog_url, describe, index_paths, open_catalog
+# each name and the module that defines it: imported on first use, so that `run` pays for
+# SQLAlchemy only when a catalog exists (hook.index_if_present)
+_WHERE = {
+    "DEFAULT_PATH": "hook",
+    "ENV": "hook",
+    "index_if_present": "hook",
+    "present_catalog": "hook",
+    "Filters": "query",
+    "find": "query",
+    "series": "query",
+    "IndexReport": "store",
+    "catalog_url": "store",
+    "describe": "store",
+    "index_paths": "store",
+    "open_catalog": "store",
+    "schema": None,
+}
 
 __all__ = [
     "DEFAULT_PATH",
@@ -31,34 +44,15 @@ __all__ = [
     "index_if_present",
     "index_paths",
     "open_catalog",
+    "present_catalog",
+    "schema",
     "series",
 ]
 
 
-def present_catalog(paths: Iterable[Path]) -> str | None:
-    """The catalog that files just written belong to: $COACTBENCH_DB, else a catalog.sqlite in runs/ or beside them."""
-    if os.environ.get(ENV):
-        return os.environ[ENV]
-    places = [DEFAULT_PATH]
-    for path in paths:
-        path = Path(path)
-        places += [path.parent / DEFAULT_PATH.name, path.parent.parent / DEFAULT_PATH.name]
-    return next((str(p) for p in places if p.is_file()), None)
-
-
-def index_if_present(paths: Iterable[Path]) -> list[str]:
-    """Index what a command wrote, when a catalog exists; returns warnings (never raises for the catalog's sake).
-
-    A command's work is done when this runs: a catalog that cannot be reached is a warning
-    saying how to index later, not a failure of the command.
-    """
-    paths = [Path(p) for p in paths]
-    db = present_catalog(paths)
-    if db is None or not paths:
-        return []
-    try:
-        report = index_paths(open_catalog(db), paths)
-    except Exception as exc:  # the catalog is a convenience here; the command's own work is already done
-        reason = str(exc) if isinstance(exc, InputError) else f"{exc.__class__.__name__}: {exc}"
-        return [f"catalog {describe(catalog_url(db))} not updated ({reason}); run `coactbench catalog index` later"]
-    return [f"catalog: {path}: {reason}" for path, reason in report.problems]
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    where = _WHERE[name]
+    module = importlib.import_module(f"{__name__}.{where or name}")
+    return module if where is None else getattr(module, name)

@@ -23,11 +23,9 @@ from sqlalchemy.engine import Connection, Engine
 from ..errors import InputError
 from ..storage.files import utc_now
 from . import schema
+from .hook import DEFAULT_PATH, ENV
 from .records import CALIBRATION_FILE, Record, calibration_id_of, calibration_record, read_calibration, run_record
 from .records import sha256_of as file_sha256
-
-DEFAULT_PATH = Path("runs") / "catalog.sqlite"
-ENV = "COACTBENCH_DB"
 
 
 def catalog_url(db: str | None = None) -> str:

@@ -27,7 +27,6 @@ from collections import deque
 from typing import ClassVar
 
 import numpy as np
-from scipy import signal
 
 from ... import lti
 from ...rig import RigConfig
@@ -75,7 +74,7 @@ class World:
         self.force_zero_n = list(self.variation.get("force_zero_n", (0.0, 0.0, 0.0)))
 
         # USM + driver plant, state space in degrees; Phi^k and Gamma_k cached per step count
-        a, b, c, _d = signal.tf2ss(sim.plant.num, sim.plant.den)
+        a, b, c, _d = lti.tf2ss(sim.plant.num, sim.plant.den)
         self._plant_ab = (a, b[:, 0])
         self.n = a.shape[0]
         self.c = [float(v) for v in c[0]]
