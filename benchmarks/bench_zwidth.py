@@ -2,7 +2,7 @@
 
 Speed: a 24-point grid (6 K x 2 B x 2 grips) on the built-in rig, --workers 1 and --workers 2,
 each twice (the best of two: the machine may be busy); the goal (issue 15) is a ratio >= 1.6 on
-2 cores. Agreement: the example protocol's grid (18 K x 2 B x 2 grips) on the built-in rig, the
+2 cores, printed beside what two processes of plain arithmetic gain on the same machine. Agreement: the example protocol's grid (18 K x 2 B x 2 grips) on the built-in rig, the
 linear rig and the linear rig with twice the USM's delay: per grip and B, the measured boundary
 (the geometric mean of the bracketing grid points) against the predicted K_min, and the onset
 frequency of the points well outside the boundary (predicted growth > 20 /s) against their poles'.
@@ -30,7 +30,31 @@ def _24_point(rig):
     return protocol_from_text(text.replace(line, GRID_24), rig.config, "24-point grid")
 
 
+def _spin(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i
+    return total
+
+
+def machine_ceiling(n: int = 20_000_000) -> float:
+    """What two processes of pure Python arithmetic gain over one on this machine: the pool's ceiling."""
+    import multiprocessing
+
+    t0 = time.perf_counter()
+    for _ in range(4):
+        _spin(n)
+    one = time.perf_counter() - t0
+    with multiprocessing.get_context("forkserver").Pool(2) as pool:
+        pool.map(_spin, [1])  # the workers up before the clock starts
+        t0 = time.perf_counter()
+        pool.map(_spin, [n] * 4)
+        two = time.perf_counter() - t0
+    return one / two
+
+
 def speed() -> None:
+    print(f"this machine's ceiling (pure arithmetic, 2 processes against 1): {machine_ceiling():.2f}x")
     rig = load_rig()
     loaded = _24_point(rig)
     best: dict[int, float] = {}

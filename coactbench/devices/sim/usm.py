@@ -89,9 +89,15 @@ class Rotor:
 
         load_n_m: the torque the constraint bears from the link (positive pushes it positive).
         """
-        phi, gamma = self.phi, self.gamma
-        x[:] = [sum(row[k] * xk for k, xk in enumerate(x)) + g * u for row, g in zip(phi, gamma)]
-        y_ref = self.gain * sum(ck * xk for ck, xk in zip(self.c, x))
+        phi, gamma, c = self.phi, self.gamma, self.c
+        if len(x) == 2:  # the paper's plant: written out, as the step runs 10 000 times a simulated second
+            x0, x1 = x
+            x[0] = phi[0][0] * x0 + phi[0][1] * x1 + gamma[0] * u
+            x[1] = phi[1][0] * x0 + phi[1][1] * x1 + gamma[1] * u
+            y_ref = self.gain * (c[0] * x[0] + c[1] * x[1])
+        else:
+            x[:] = [sum(row[k] * xk for k, xk in enumerate(x)) + g * u for row, g in zip(phi, gamma)]
+            y_ref = self.gain * sum(ck * xk for ck, xk in zip(c, x))
         v_ref = (y_ref - self.y_ref_deg) / self.dt  # the plant's own move this step, as a speed
         # the lag is the one the step starts from: the plant's own move this step is fed forward
         demand = v_ref * (self.up if v_ref > 0.0 else self.down) + (self.y_ref_deg - self.rotor_deg) * self.inv_tau
