@@ -34,7 +34,7 @@ class Verdict:
     limit: dict[str, float | None]
     outcome: str  # pass | fail | marginal | incomplete
     why: str = ""
-    statistic: str = ""  # what was judged: "the value", or "every one of the 10 steps"
+    statistic: str = ""  # what was judged: "the value", or "each of the 10 values it summarises (...)"
 
 
 # the worst first: a run that did not finish is judged no better than incomplete, never pass
@@ -139,9 +139,9 @@ ANALYSED_CHANNELS = ("t", "command", "constraint", "link", "force")
 def verify_samples(run: RunData, allow_modified: bool = False) -> str | None:
     """Check the samples against the SHA-256 their writer recorded, and that every one is a number.
 
-    A mismatch is an InputError unless allow_modified (then a warning, returned); so is a file whose
-    writer never recorded a hash (it was killed: nothing to check against, a warning). Samples that
-    are not finite are refused whatever allow_modified says: no sensor reads NaN.
+    A mismatch is an InputError unless allow_modified (then a warning, returned). A file whose
+    writer never recorded a hash (it was killed) has nothing to check against: a warning. Samples
+    that are not finite are refused whatever allow_modified says: no sensor reads NaN.
     """
     for name in ANALYSED_CHANNELS:
         data = run.samples.get(name)
