@@ -142,7 +142,18 @@ class VirtualWall(Kind):
             "one link-encoder count at the tip",
             paper=PaperValue(0.065, "0.065 mm", "V.C", "0.022° at 0.16 m is 0.0614 mm"),
         ),
-        ResultSpec("contact_t_s", "s", "when the push against the wall began", limitable=False),
+        ResultSpec(
+            "contact_t_s",
+            "s",
+            "when the link met the wall: the encoders' contact (the runner's contact event, the same detector)",
+            limitable=False,
+        ),
+        ResultSpec(
+            "push_t_s",
+            "s",
+            "when the push into the wall passed 0.5 N (Eq. 11's penetration counts from here)",
+            limitable=False,
+        ),
         ResultSpec("contact_link_deg", "deg", "the link's angle at contact", limitable=False),
         ResultSpec("placement_error_deg", "deg", "where the wall stood against where it was asked"),
         ResultSpec("slip_t_s", "s", "when the USM first slipped", limitable=False),
@@ -293,7 +304,8 @@ class VirtualWall(Kind):
                     ("tip_resolution_mm", "mm"),
                 )
             },
-            "contact_t_s": Result(first.start_s if first else None, "s"),
+            "contact_t_s": Result(_encoder_contact_s(run, rig, first.start_s) if first else None, "s"),
+            "push_t_s": Result(first.start_s if first else None, "s"),
             "contact_link_deg": Result(first.contact_deg if first else None, "deg"),
             "placement_error_deg": Result(first.contact_deg - model.wall_deg if first else None, "deg"),
             "slip_t_s": Result(slip.t if slip else None, "s"),
@@ -479,3 +491,22 @@ def _stiffness_figure(ctx, v: _WallView, prefix: str, kind: VirtualWall):
 
 
 KIND = register(VirtualWall())
+
+
+def _encoder_contact_s(run, rig, push_s: float) -> float:
+    """The contact the encoders saw last at or before the push passed its threshold: the runner's
+    contact_begin event, or (a run without events, e.g. imported) the same detector on the record."""
+    begins = [e.t for e in run.events if e.code == "contact_begin" and e.t <= push_s + 1e-9]
+    if begins:
+        return float(begins[-1])
+    from ..analysis.contact import contact_intervals
+
+    s = run.samples
+    starts = [
+        float(s["t"][a])
+        for a, _ in contact_intervals(
+            s["link"] - s["constraint"], rig.geometry.max_clearance_deg, rig.link_encoder.resolution_deg
+        )
+        if s["t"][a] <= push_s + 1e-9
+    ]
+    return starts[-1] if starts else push_s
