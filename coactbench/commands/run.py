@@ -64,6 +64,10 @@ def run(
     if dry_run:
         _print_plan(loaded, rig)
         return
+    if out_file is None and out_dir.exists() and not out_dir.is_dir():
+        raise InputError(
+            f"{out_dir}: --out names the folder for run files, and this is a file; name the run file with -o"
+        )
     path = out_file if out_file is not None else out_dir / run_file_name(p.name, datetime.now(UTC))
     if loaded.kind.points(p):
         _run_sweep(loaded, rig, path.with_suffix(""), device, seed, workers, scheduler, quiet, err)

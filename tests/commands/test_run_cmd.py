@@ -49,6 +49,16 @@ def test_existing_output_file_is_never_overwritten(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+def test_out_that_is_a_file_says_so_and_touches_it_not(tmp_path, capsys):
+    out = tmp_path / "x.h5"
+    out.write_bytes(b"precious")
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "--out", str(out), "-q"]) == 2
+    assert out.read_bytes() == b"precious"
+    assert capsys.readouterr().err.strip() == (
+        f"error: {out}: --out names the folder for run files, and this is a file; name the run file with -o"
+    )
+
+
 def test_a_run_file_that_cannot_be_created_is_bad_input(tmp_path, capsys):
     (tmp_path / "plain-file").write_text("not a folder")
     out = tmp_path / "plain-file" / "x.h5"
