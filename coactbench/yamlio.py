@@ -253,7 +253,14 @@ def read_yaml_file(path: Path | str) -> LoadedYaml:
         text = raw.decode("utf-8")
     except FileNotFoundError:
         raise InputErrors([f"{path}:1: (file): no such file"]) from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except UnicodeDecodeError as exc:
+        # name the line and column of the first byte that is not UTF-8, not line 1
+        line = raw.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise InputErrors(
+            [f"{path}:{line}: (file): byte 0x{raw[exc.start]:02x} at column {column} is not UTF-8 text"]
+        ) from None
+    except OSError as exc:
         raise InputErrors([f"{path}:1: (file): cannot read it ({exc.__class__.__name__})"]) from None
     return parse_yaml_text(text, str(path))
 

@@ -103,7 +103,7 @@ def test_read_yaml_file(tmp_path):
     path.write_bytes(b"a: \xff\xfe\n")
     with pytest.raises(InputErrors) as info:
         read_yaml_file(path)
-    assert info.value.problems[0].startswith(f"{path}:1: (file): cannot read it")
+    assert info.value.problems == [f"{path}:1: (file): byte 0xff at column 4 is not UTF-8 text"]
     path.write_text("a: 1\n", encoding="utf-8")
     assert read_yaml_file(path).data == {"a": 1}
 
@@ -170,3 +170,11 @@ def test_a_file_too_large_to_be_settings_is_refused_without_reading_it_all(tmp_p
     with pytest.raises(InputErrors) as info:
         read_yaml_file("/dev/zero")
     assert "larger than 1000 kB" in info.value.problems[0]
+
+
+def test_a_byte_that_is_not_utf8_is_reported_at_its_line_and_column(tmp_path):
+    path = tmp_path / "p.yaml"
+    path.write_bytes(b"kind: step\nname: s\namplitudes_deg: [1]\nhold_s: 0.3 # \xff\xfe\n")
+    with pytest.raises(InputErrors) as info:
+        read_yaml_file(path)
+    assert info.value.problems == [f"{path}:4: (file): byte 0xff at column 15 is not UTF-8 text"]
