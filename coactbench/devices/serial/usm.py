@@ -228,6 +228,7 @@ class CoactUsm:
         attempt_s = self.timeout_s / ATTEMPTS
         refused: str | None = None  # an ERR not yet confirmed by a refusal of the request sent again
         refused_in = -1  # the attempt it came in
+        garbled_before = self.stats.corrupted
         for attempt in range(ATTEMPTS):
             if make is None:
                 body = what
@@ -269,6 +270,13 @@ class CoactUsm:
                 # anything else is a late answer to an earlier request: skip it
         if refused is not None:
             self._refuse(what, refused.split())
+        garbled = self.stats.corrupted - garbled_before
+        if garbled:
+            # it answered, but nothing came through intact: a baud rate, a cable or noise, not a silent board
+            raise DeviceError(
+                f"the USM board on {self.port_name} answered {what} with {garbled} garbled line(s) of {ATTEMPTS} "
+                f"attempts within {self.timeout_s:g} s (bad checksum or framing): check the baud rate and the cable"
+            )
         raise DeviceError(
             f"the USM board on {self.port_name} did not answer {what} within {self.timeout_s:g} s ({ATTEMPTS} attempts)"
         )

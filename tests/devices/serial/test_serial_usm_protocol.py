@@ -170,6 +170,23 @@ def test_no_reply_is_a_device_error_after_three_attempts_within_the_timeout():
     assert usm.stats.lost == 3
 
 
+def test_replies_that_all_come_back_garbled_are_not_called_no_answer():
+    script = OPEN + [
+        (b"F 0 *56\n", b"S 0 1000000 450 -12 1 *5D\n"),
+        (b"F 1 *57\n", b"S 1 10\xff00 450 -12 1 *5C\n"),
+        (b"F 2 *54\n", b"ERR 1 checksum *79\n"),
+    ]
+    with ExpectedPort(script) as peer:
+        usm = CoactUsm(peer, 115200, 0.06)
+        with pytest.raises(DeviceError) as err:
+            usm.poll()
+        assert str(err.value) == (
+            f"the USM board on {peer.port} answered F with 3 garbled line(s) of 3 attempts within 0.06 s "
+            "(bad checksum or framing): check the baud rate and the cable"
+        )
+        usm.close()
+
+
 def test_a_setpoint_to_a_disabled_motor_is_refused_when_the_request_sent_again_is_refused_too():
     # an ERR carries no sequence number: the driver waits out the attempt for the real answer,
     # then asks again; refused again, it is the board's answer
