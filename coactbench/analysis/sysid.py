@@ -59,6 +59,7 @@ __all__ = [
     "foh_discretise",
     "frequency_response",
     "natural_frequency_and_damping",
+    "parameter_covariance",
     "simulate_tf",
     "zoh_delay_discretise",
 ]
@@ -476,14 +477,19 @@ class _Uncertainty:
     corr: np.ndarray
 
 
+def parameter_covariance(jacobian: np.ndarray, residual: np.ndarray, dof: int) -> np.ndarray:
+    """σ²(JᵀJ)⁻¹ of an output-error fit with white residuals, σ² = |residual|²/dof."""
+    sigma2 = float(np.dot(residual, residual)) / dof
+    # the columns differ by many orders of magnitude (∂/∂τ vs ∂/∂num[1]): invert JᵀJ with unit columns
+    col_norms = np.linalg.norm(jacobian, axis=0)
+    col_norms[col_norms == 0] = 1.0
+    unit = jacobian / col_norms
+    return sigma2 * np.linalg.pinv(unit.T @ unit) / np.outer(col_norms, col_norms)
+
+
 def _uncertainty(names: list[str], values: np.ndarray, resid: np.ndarray, jac: np.ndarray, n_est: int) -> _Uncertainty:
     dof = max(n_est - len(values), 1)
-    sigma2 = float(np.dot(resid, resid)) / dof
-    # the columns differ by many orders of magnitude (∂/∂τ vs ∂/∂num[1]): invert JᵀJ with unit columns
-    col_norms = np.linalg.norm(jac, axis=0)
-    col_norms[col_norms == 0] = 1.0
-    unit = jac / col_norms
-    cov = sigma2 * np.linalg.pinv(unit.T @ unit) / np.outer(col_norms, col_norms)
+    cov = parameter_covariance(jac, resid, dof)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     from scipy import stats  # only here: scipy.stats is slow to import
 

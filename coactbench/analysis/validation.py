@@ -42,7 +42,7 @@ from statistics import NormalDist
 import numpy as np
 
 from ..lti import simulate
-from .sysid import TfEstimate, estimate_tf
+from .sysid import TfEstimate, estimate_tf, parameter_covariance
 
 __all__ = [
     "CANDIDATE_STRUCTURES",
@@ -266,16 +266,6 @@ def output_sensitivities(u: np.ndarray, model: TfEstimate) -> np.ndarray:
     return np.column_stack(columns)
 
 
-def _parameter_covariance(jacobian: np.ndarray, residual: np.ndarray) -> np.ndarray:
-    """σ²(JᵀJ)⁻¹ of an output-error fit (white residual), with unit columns: their scales differ by 10⁷."""
-    dof = max(residual.size - jacobian.shape[1], 1)
-    sigma2 = float(np.dot(residual, residual)) / dof
-    norms = np.linalg.norm(jacobian, axis=0)
-    norms[norms == 0] = 1.0
-    unit = jacobian / norms
-    return sigma2 * np.linalg.pinv(unit.T @ unit) / np.outer(norms, norms)
-
-
 def model_residual_test(
     u: np.ndarray,
     y: np.ndarray,
@@ -299,7 +289,8 @@ def model_residual_test(
     psi = output_sensitivities(u, model)
     residual = y0 - model.simulate(u - model.offset_deg)
     # σ² of the demeaned residual, as the correlations are: a misfit's offset is no noise
-    cov = _parameter_covariance(psi[:n_est], residual[:n_est] - np.mean(residual[:n_est]))
+    estimation = residual[:n_est] - np.mean(residual[:n_est])
+    cov = parameter_covariance(psi[:n_est], estimation, max(estimation.size - psi.shape[1], 1))
     u_val = u[n_est:] - np.mean(u[n_est:])
     e_val = residual[n_est:] - np.mean(residual[n_est:])
     psi_val = psi[n_est:] - psi[n_est:].mean(axis=0)
