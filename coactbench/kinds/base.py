@@ -11,7 +11,7 @@ controller, the importer, the report and the commands only ever talk to this int
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
@@ -241,6 +241,17 @@ class Schedule:
 def settle_segment(model: CommonProtocol) -> list[Segment]:
     n = model.settle_ticks
     return [Segment(0, n, "settle: constraint at home")] if n > 0 else []
+
+
+def phased_schedule(model: CommonProtocol, phases: Sequence[tuple[float, str]]) -> Schedule:
+    """The settle, then each (seconds, what) phase in turn; no setpoints (the kind's law makes them)."""
+    segments, k, elapsed_s = settle_segment(model), model.settle_ticks, 0.0
+    for seconds, what in phases:
+        elapsed_s += seconds
+        end = model.settle_ticks + model.ticks(elapsed_s)  # from the start: no rounding builds up
+        segments.append(Segment(k, end, what))
+        k = end
+    return Schedule(model.sample_hz, k, tuple(segments))
 
 
 # ---- the control loop's hooks ----------------------------------------------------------------

@@ -23,8 +23,7 @@ from .base import (
     ResultSpec,
     RunEvent,
     Schedule,
-    Segment,
-    settle_segment,
+    phased_schedule,
 )
 
 RELEASE_S = 1.0  # the hand lets go over this long at the end
@@ -201,13 +200,7 @@ class VirtualWall(Kind):
             (op.hold_s, f"hold {op.max_force_n:g} N"),
             (RELEASE_S, "let go"),
         )
-        segments, k, elapsed_s = settle_segment(model), model.settle_ticks, 0.0
-        for seconds, what in parts:
-            elapsed_s += seconds
-            end = model.settle_ticks + model.ticks(elapsed_s)  # from the start: no rounding builds up
-            segments.append(Segment(k, end, what))
-            k = end
-        return Schedule(model.sample_hz, k, tuple(segments))
+        return phased_schedule(model, parts)
 
     def plan(self, model: VirtualWallProtocol, rig):
         return {

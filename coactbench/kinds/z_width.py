@@ -36,9 +36,8 @@ from .base import (
     Result,
     ResultSpec,
     Schedule,
-    Segment,
     SweepPoint,
-    settle_segment,
+    phased_schedule,
 )
 from .virtual_wall import WallHand, WallSide, wall_on_its_side
 
@@ -392,13 +391,7 @@ class ZWidth(Kind):
             (op.hold_s, f"hold {op.press_force_n:g} N: the oscillation and energy are measured"),
             (RELEASE_S, "let go"),
         )
-        segments, k, elapsed_s = settle_segment(model), model.settle_ticks, 0.0
-        for seconds, what in parts:
-            elapsed_s += seconds
-            end = model.settle_ticks + model.ticks(elapsed_s)
-            segments.append(Segment(k, end, what))
-            k = end
-        return Schedule(model.sample_hz, k, tuple(segments))
+        return phased_schedule(model, parts)
 
     def points(self, model: ZWidthProtocol) -> list[SweepPoint] | None:
         if model.point is not None:
