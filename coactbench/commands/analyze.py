@@ -14,7 +14,7 @@ from ..analyze import RunAnalysis, analysis_document, analysis_is_current, analy
 from ..errors import InputError, LimitFailed
 from ..formatting import fmt_number
 from ..lti import format_tf
-from ..storage import analysis_path, read_run, run_files_in, write_json_atomic
+from ..storage import RunData, analysis_path, read_run, run_files_in, write_json_atomic
 from ._render import OUTCOME_STYLE
 
 console = Console(highlight=False)
@@ -74,7 +74,7 @@ def analyze(
     documents, failed, incomplete = [], [], []
     for path in paths:
         try:
-            doc, analysis = _analyse_one(path, allow_modified)
+            run, doc, analysis = _analyse_one(path, allow_modified)
         except InputError as exc:
             if run_files:
                 raise
@@ -86,7 +86,7 @@ def analyze(
         elif analysis.incomplete:
             incomplete.append(path)
         if not as_json:
-            _render(read_run(path, with_truth=False), doc)
+            _render(run, doc)
     from ..catalog import index_if_present
 
     for warning in index_if_present(paths):
@@ -106,7 +106,7 @@ def analyze(
         )
 
 
-def _analyse_one(path: Path, allow_modified: bool) -> tuple[dict, RunAnalysis]:
+def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAnalysis]:
     run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
     try:
         analysis = analyze_run(run, allow_modified)
@@ -114,7 +114,7 @@ def _analyse_one(path: Path, allow_modified: bool) -> tuple[dict, RunAnalysis]:
         raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
     doc = analysis_document(run, analysis)
     write_json_atomic(analysis_path(run.path), doc)
-    return doc, analysis
+    return run, doc, analysis
 
 
 def _fmt(value) -> str:
