@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/campaign.schema.json
 # The paper's five experiments on the built-in rig, three repeats each, judged with guarded
 # acceptance (ILAC-G8: a result passes only when mean ± U lies inside its limit).
 name: paper-usm

@@ -5,14 +5,15 @@ The runner never knows which: both give a RigDevices behind the same Protocols.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal, get_args
 
 from . import kinds
 from .devices.base import RigDevices
 from .errors import InputError
 from .rig import Rig
 
-DEVICES = ("sim", "serial")
+DeviceName = Literal["sim", "serial"]  # what --device takes
+DEVICES: tuple[str, ...] = get_args(DeviceName)
 SEED_MAX = 2**32 - 1  # what numpy's generators take
 
 

@@ -19,7 +19,6 @@ app = typer.Typer(
     name="coactbench",
     help="Test bench and characterization suite for co-actuation haptic devices.",
     no_args_is_help=True,
-    add_completion=False,
     pretty_exceptions_enable=False,
 )
 err_console = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -54,11 +53,12 @@ def _register(args: list[str]) -> None:
     needs none), so that a command does not pay for every other's imports; all of them for the
     root's help, or a name that is no command (click then lists them all). main() may be called
     many times in one process (tests): each module registers once."""
-    from .commands import MODULES, register
-
     done: set[str] = _state.setdefault("registered", set())
     if args and args[0] == "--version":
         return
+    from .commands import MODULES, register
+    from .commands._help import tidy
+
     name = _command_of(args)
     module = {"import": "importer"}.get(name or "", name)
     wanted = [module] if module in MODULES else list(MODULES)
@@ -66,6 +66,7 @@ def _register(args: list[str]) -> None:
         if m not in done:
             register(app, m)
             done.add(m)
+    tidy(app)
 
 
 def main(argv: list[str] | None = None) -> int:

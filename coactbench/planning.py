@@ -72,8 +72,17 @@ def template_text(kind_name: str) -> str:
     """The commented template of a kind: its example protocol plus the optional common keys it leaves out."""
     kind = kinds.get(kind_name)
     if kind is None:
-        raise InputError(f"unknown kind {kind_name!r}; expected one of {', '.join(kinds.names())}")
+        raise InputError(kinds.unknown(kind_name))
     text = kind.template_text()
+    modeline = "# yaml-language-server: $schema="
+    if text.startswith(modeline):
+        # the example's schema path is the repository's; a new file's schema lies beside it
+        text = (
+            "# For an editor's YAML support: coactbench protocol schema > protocol.schema.json\n"
+            + modeline
+            + "protocol.schema.json\n"
+            + text.split("\n", 1)[1]
+        )
     present = set(yaml.safe_load(text))
     return text.rstrip("\n") + "\n" + _optional_keys_block(load_rig().config, present)
 

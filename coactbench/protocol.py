@@ -56,9 +56,7 @@ def _validate(doc: LoadedYaml) -> CommonProtocol:
     kind = doc.data.get("kind")
     known = kinds.names()
     if kind not in known:
-        what = (
-            "required key is missing" if kind is None else f"unknown kind {kind!r}; expected one of {', '.join(known)}"
-        )
+        what = "required key is missing" if kind is None else kinds.unknown(kind)
         raise InputErrors([f"{doc.source}:{doc.line_of(('kind',))}: kind: {what}"])
     wrapped = LoadedYaml(
         doc.source, doc.text, {"protocol": doc.data}, {("protocol",) + k: v for k, v in doc.lines.items()}

@@ -6,7 +6,11 @@ map a pydantic error location (a tuple of keys and indices) back to the line it 
 
 from __future__ import annotations
 
+import collections.abc
+import difflib
 import re
+import typing
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -265,20 +269,68 @@ def read_yaml_file(path: Path | str) -> LoadedYaml:
     return parse_yaml_text(text, str(path))
 
 
-def validation_problems(exc: ValidationError, doc: LoadedYaml) -> list[str]:
-    """Turn a pydantic ValidationError into `file:line: field: what is wrong` lines."""
+def validation_problems(exc: ValidationError, doc: LoadedYaml, model: Any = None) -> list[str]:
+    """Turn a pydantic ValidationError into `file:line: field: what is wrong` lines.
+
+    With the model that was validated, an unknown key that is a near miss of a key the model
+    takes says which (`unknown key; did you mean 'hold_s'?`).
+    """
     problems = []
     for err in exc.errors(include_url=False):
         # pydantic adds the tag of a discriminated union or a validator name to the location; drop
         # parts that are not keys of the document so the field reads as the user wrote it.
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-        loc = _strip_union_tags(loc, doc)
+        raw = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        loc = _strip_union_tags(raw, doc)
         msg = _message(err)
+        if err["type"] == "extra_forbidden" and model is not None and raw and isinstance(raw[-1], str):
+            msg += did_you_mean(raw[-1], _keys_at(model, raw[:-1]))
         if err["type"] != "missing" and loc and loc not in doc.lines and loc[:-1] in doc.lines:
             # a validator ran on a default: say so, the line is only that of the enclosing mapping
             msg += f" ({loc[-1]} is not in the file: that value is its default)"
         problems.append(f"{doc.source}:{doc.line_of(loc)}: {dotted(loc)}: {msg}")
     return problems
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`; did you mean 'x'?` for the closest of choices to a mistyped word, or nothing."""
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _models_in(annotation: Any) -> list[type[BaseModel]]:
+    """The pydantic models a field's type can hold (through Optional, Union, Annotated)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return [m for arg in typing.get_args(annotation) for m in _models_in(arg)]
+
+
+def _keys_at(model: Any, loc: tuple) -> list[str]:
+    """The keys the model takes at a location of pydantic's (union tags included), or none if unknown."""
+    models = _models_in(model)
+    mapping = False  # the location's next part is a key the user chose ({result: Limit})
+    for part in loc:
+        if mapping:
+            mapping = False
+            continue
+        inner: list[type[BaseModel]] = []
+        for m in models:
+            field = m.model_fields.get(part) if isinstance(part, str) else None
+            if field is not None:
+                annotation = field.annotation
+                if typing.get_origin(annotation) in (dict, collections.abc.Mapping):
+                    annotation, mapping = typing.get_args(annotation)[-1], True
+                inner += _models_in(annotation)
+            elif _is_tag(m, part) or isinstance(part, int):  # a union member by its tag; a list item
+                inner.append(m)
+        models = inner
+    return [] if mapping else sorted({k for m in models for k in m.model_fields})
+
+
+def _is_tag(model: type[BaseModel], part: Any) -> bool:
+    if part == model.__name__:
+        return True
+    kind = model.model_fields.get("kind")
+    return kind is not None and part in typing.get_args(kind.annotation)
 
 
 def _strip_union_tags(loc: tuple, doc: LoadedYaml) -> tuple:
@@ -304,4 +356,4 @@ def load_model(model: type[ModelT], doc: LoadedYaml) -> ModelT:
     try:
         return model.model_validate(doc.data)
     except ValidationError as exc:
-        raise InputErrors(validation_problems(exc, doc)) from None
+        raise InputErrors(validation_problems(exc, doc, model)) from None

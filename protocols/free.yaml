@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Paper V.B, Fig. 7: the back-driving force while the constraint tracks free random motion.
 kind: free_space
 name: free-motion

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Paper III.B-C, Fig. 4-5: MLS excitation for identifying the USM + driver transfer function.
 kind: mls
 name: mls-identification

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Paper III.A, Fig. 3: steps of growing amplitude; delay, rise, settling and steady-state error.
 kind: step
 name: step-response

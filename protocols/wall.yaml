@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Paper V.C, Fig. 8-9: a rigid virtual wall at +10 deg, pushed until the USM gives.
 kind: virtual_wall
 name: wall-10deg

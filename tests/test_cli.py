@@ -44,6 +44,6 @@ def test_a_command_imports_only_its_own_module_and_version_none():
     code, numpy, mods = loaded("--version")
     assert (code, numpy, mods) == ("0", "False", set())
     code, _, mods = loaded("recover", "--help")
-    assert code == "0" and mods == {"coactbench.commands.recover"}
+    assert code == "0" and mods == {"coactbench.commands.recover", "coactbench.commands._help"}
     code, _, mods = loaded("--help")  # the root's help lists every command
     assert code == "0" and "coactbench.commands.run" in mods and "coactbench.commands.compare" in mods

@@ -63,7 +63,7 @@ def test_mls_example_warns_about_eq1(rig):
     loaded = load_protocol(EXAMPLES / "mls.yaml", rig)
     assert isinstance(loaded.model, MlsProtocol) and loaded.model.length == 15
     (warning,) = loaded.warnings
-    assert warning.startswith(f"{EXAMPLES / 'mls.yaml'}:10: shift_period_s: Eq. 1 fails")
+    assert warning.startswith(f"{EXAMPLES / 'mls.yaml'}:11: shift_period_s: Eq. 1 fails")
     assert "16.7 Hz" in warning and f"cut-off {rig_cutoff_hz(rig):.1f} Hz" in warning
 
 
@@ -106,7 +106,12 @@ def test_every_problem_is_reported(rig):
 
 def test_unknown_and_missing_kind(rig):
     (problem,) = _problems("name: x\nkind: Step\n", rig)
-    assert problem == f"p.yaml:2: kind: unknown kind 'Step'; expected one of {', '.join(kinds.names())}"
+    assert (
+        problem
+        == f"p.yaml:2: kind: unknown kind 'Step'; did you mean 'step'? (expected one of {', '.join(kinds.names())})"
+    )
+    (problem,) = _problems("name: x\nkind: impedance\n", rig)
+    assert problem == f"p.yaml:2: kind: unknown kind 'impedance'; expected one of {', '.join(kinds.names())}"
     assert _problems("name: x\n", rig) == ["p.yaml:1: kind: required key is missing"]
 
 
@@ -198,7 +203,7 @@ def test_a_rig_number_that_is_not_finite_is_refused():
     text = builtin_rig_text().replace("max_clearance_deg: 1.62", "max_clearance_deg: .nan")
     with pytest.raises(InputErrors) as info:
         rig_from_text(text, "r.yaml")
-    assert info.value.problems == ["r.yaml:6: geometry.max_clearance_deg: must be a finite number, got nan"]
+    assert info.value.problems == ["r.yaml:7: geometry.max_clearance_deg: must be a finite number, got nan"]
 
 
 @pytest.mark.parametrize(

@@ -82,7 +82,7 @@ def test_missing_section_and_missing_file(tmp_path):
     bad = text[:start] + text[text.index("safety:") :]
     with pytest.raises(InputErrors) as info:
         rig_from_text(bad, "r.yaml")
-    assert info.value.problems == ["r.yaml:2: inertia: required key is missing"]
+    assert info.value.problems == ["r.yaml:3: inertia: required key is missing"]
     with pytest.raises(InputErrors) as info:
         load_rig(tmp_path / "none.yaml")
     assert re.fullmatch(r".*none\.yaml:1: \(file\): no such file", info.value.problems[0])

@@ -178,3 +178,22 @@ def test_a_byte_that_is_not_utf8_is_reported_at_its_line_and_column(tmp_path):
     with pytest.raises(InputErrors) as info:
         read_yaml_file(path)
     assert info.value.problems == [f"{path}:4: (file): byte 0xff at column 15 is not UTF-8 text"]
+
+
+def test_an_unknown_key_near_a_known_one_says_which_in_rig_and_campaign_files():
+    """The near-miss hint follows the schema into nested models and mappings, and stays quiet when nothing is near."""
+    from coactbench.calibration.campaign import CampaignModel
+    from coactbench.rig import RigConfig, builtin_rig_text
+
+    rig = builtin_rig_text().replace("geometry:", "geometri:", 1).replace("  command_hz_max:", "  comand_hz_max:", 1)
+    with pytest.raises(InputErrors) as exc:
+        load_model(RigConfig, parse_yaml_text(rig, "rig.yaml"))
+    problems = " | ".join(exc.value.problems)
+    assert "geometri: unknown key; did you mean 'geometry'?" in problems
+    assert "usm.comand_hz_max: unknown key; did you mean 'command_hz_max'?" in problems
+    campaign = "name: c\nprotocols:\n  - protocol: p.yaml\n    repats: 3\nxyzzy: 1\n"
+    with pytest.raises(InputErrors) as exc:
+        load_model(CampaignModel, parse_yaml_text(campaign, "c.yaml"))
+    problems = " | ".join(exc.value.problems)
+    assert "protocols[0].repats: unknown key; did you mean 'repeats'?" in problems
+    assert "xyzzy: unknown key |" in problems + " |"  # nothing near: no guess

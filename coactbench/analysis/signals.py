@@ -121,6 +121,45 @@ def _weak_excitation_warnings(envelope: tuple[EnvelopePoint, ...]) -> list[str]:
     return warnings
 
 
+def eq1_shift_period_advice(
+    cutoff_hz: float,
+    command_hz: float | None = None,
+    sample_hz: float | None = None,
+    command_hz_max: float | None = None,
+) -> str:
+    """What shift period would satisfy Eq. 1 (1/(3Δ) > cutoff_hz), as advice a protocol can take.
+
+    With command_hz the shift period must be a whole number k of command periods, so the
+    advice is the largest such k. When even one period is too long, it is the slowest command
+    rate that allows one, which must divide sample_hz and not exceed the driver's
+    command_hz_max, as a protocol's must; or, when there is none, that Eq. 1 cannot be met.
+    """
+    longest_s = 1.0 / (3.0 * cutoff_hz)  # Eq. 1 holds for Δ strictly below this
+    if command_hz is None:
+        return f"a shift period below {longest_s * 1e3:.3g} ms would satisfy it"
+    step_s = 1.0 / command_hz
+    whole = math.ceil(longest_s * command_hz - 1e-9) - 1  # the largest k with k·step < longest
+    if whole >= 1:
+        plural = "s" if whole > 1 else ""
+        return f"shift_period_s: {whole * step_s:.9g} ({whole} command period{plural} at {command_hz:g} Hz) would satisfy it"
+    needed = f"no whole number of {step_s * 1e3:g} ms command periods is short enough (Δ < {longest_s * 1e3:.3g} ms)"
+    if sample_hz is None:
+        faster_hz = float(math.floor(3.0 * cutoff_hz) + 1)
+    else:
+        divisor = math.ceil(sample_hz * longest_s - 1e-9) - 1  # command_hz = sample_hz / divisor > 3·cutoff
+        if divisor < 1:
+            return f"{needed}, and no command rate that divides sample_hz {sample_hz:g} Hz is fast enough"
+        # the slowest whole-hertz rate that is fast enough reads best (200 Hz, not 166.667 Hz)
+        whole_hz = [n for n in range(divisor, 0, -1) if float(sample_hz / n).is_integer()]
+        faster_hz = sample_hz / (whole_hz[0] if whole_hz else divisor)
+    if command_hz_max is not None and faster_hz > command_hz_max:
+        return (
+            f"{needed}, and a command rate fast enough ({faster_hz:.6g} Hz) exceeds the driver's "
+            f"{command_hz_max:g} Hz: Eq. 1 cannot be met on this rig"
+        )
+    return f"{needed}: command_hz: {faster_hz:.9g} with shift_period_s: {1.0 / faster_hz:.9g} would"
+
+
 def mls_design(
     bits: int,
     shift_period_s: float,
@@ -129,11 +168,16 @@ def mls_design(
     natural_frequency_hz: float | None = None,
     *,
     settling_time_s: float | None = None,
+    command_hz: float | None = None,
+    sample_hz: float | None = None,
+    command_hz_max: float | None = None,
 ) -> MlsDesign:
     """Check an MLS design against Eq. 1 and Eq. 2 and report its spectral envelope.
 
     cutoff_hz is the system's -3 dB frequency (f_max of Eq. 1), natural_frequency_hz its
-    resonance; settling_time_s is t_s of Eq. 2 (N·Δ must exceed it).
+    resonance; settling_time_s is t_s of Eq. 2 (N·Δ must exceed it). With command_hz, Δ must
+    be a whole number of command periods (a protocol's shift period is, or it is refused), and
+    the advice on Eq. 1 names only shift periods that are.
     """
     if amplitude_deg <= 0:
         raise ValueError(f"amplitude_deg must be > 0, got {amplitude_deg}")
@@ -152,10 +196,19 @@ def mls_design(
     envelope = tuple(EnvelopePoint(name, f, float(mls_envelope_db(f, shift_period_s))) for name, f in named)
 
     warnings: list[str] = []
+    if command_hz is not None:
+        if not command_hz > 0:
+            raise ValueError(f"command_hz must be > 0, got {command_hz}")
+        periods = shift_period_s * command_hz
+        if abs(periods - round(periods)) > 1e-6 or round(periods) < 1:
+            warnings.append(
+                f"Δ = {shift_period_s * 1e3:g} ms is not a whole number of {1e3 / command_hz:g} ms command "
+                f"periods ({command_hz:g} Hz): a protocol with it is refused"
+            )
     if cutoff_hz is not None and band_rule_hz <= cutoff_hz:
         warnings.append(
             f"1/(3Δ) = {band_rule_hz:.1f} Hz does not exceed the cut-off {cutoff_hz:.3g} Hz (Eq. 1); "
-            f"a shift period of at most {1.0 / (3.0 * cutoff_hz) * 1e3:.3g} ms would satisfy it"
+            + eq1_shift_period_advice(cutoff_hz, command_hz, sample_hz, command_hz_max)
         )
     warnings += _weak_excitation_warnings(envelope)
     duration_s = length * shift_period_s

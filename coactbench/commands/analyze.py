@@ -39,7 +39,7 @@ def _pending_runs(folder: Path) -> tuple[list[Path], list[str]]:
 
 def analyze(
     run_files: list[Path] = typer.Argument(
-        None, metavar="[RUN.h5 ...]", help="Run files (default: every run in ./runs lacking a current analysis)."
+        None, metavar="RUN.h5", help="Run files (default: every run in ./runs lacking a current analysis)."
     ),
     as_json: bool = typer.Option(False, "--json", help='Print {"analyses": [...]} on stdout and nothing else.'),
     allow_modified: bool = typer.Option(

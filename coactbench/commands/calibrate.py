@@ -13,6 +13,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from ..backends import DeviceName
 from ..errors import InputError, Interrupted, LimitFailed
 from ._render import OUTCOME_STYLE, wait_for_enter
 
@@ -29,7 +30,9 @@ def calibrate(
     rig_file: Path | None = typer.Option(
         None, "--rig", metavar="RIG.yaml", help="Rig file (default: the built-in paper rig)."
     ),
-    device: str = typer.Option("sim", "--device", help="sim (the simulated rig) or serial (the real rig)."),
+    device: DeviceName = typer.Option(
+        "sim", "--device", metavar="{sim,serial}", help="sim (the simulated rig) or serial (the real rig)."
+    ),
     out_dir: Path = typer.Option(
         Path("runs"), "--out", metavar="DIR", help="Folder under which the campaign's folder is made."
     ),
@@ -59,10 +62,6 @@ def calibrate(
     else:
         if campaign_file is None:
             raise InputError("CAMPAIGN.yaml: missing; give a campaign file (e.g. calibrations/paper-usm.yaml)")
-        from ..backends import DEVICES
-
-        if device not in DEVICES:
-            raise InputError(f"--device: {device!r} is not a device; use {' or '.join(DEVICES)}")
         rig = load_rig(rig_file)
         campaign = load_campaign(campaign_file, rig.config)
         _check_instruments(rig.config, allow_overdue)

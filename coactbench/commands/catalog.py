@@ -29,7 +29,7 @@ def register(app: typer.Typer) -> None:
 
 @catalog_app.command("index")
 def index(
-    folders: list[Path] = typer.Argument(None, metavar="[FOLDER ...]", help="Folders or files (default: runs)."),
+    folders: list[Path] = typer.Argument(None, metavar="FOLDER", help="Folders or files (default: runs)."),
     db: str | None = typer.Option(None, "--db", metavar="URL", help=DB_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
 ) -> None:
@@ -68,9 +68,11 @@ def index(
 def find(
     rig: str | None = typer.Option(None, "--rig", metavar="ID", help="The rig's rig_id."),
     kind: str | None = typer.Option(None, "--kind", help="A run's kind (a calibration matches when it has one)."),
-    entry_type: str | None = typer.Option(None, "--type", metavar="run|calibration"),
+    entry_type: str | None = typer.Option(
+        None, "--type", metavar="run|calibration", help="Only runs or only calibrations."
+    ),
     status: str | None = typer.Option(None, "--status", help="complete, aborted, failed, interrupted, ..."),
-    operator: str | None = typer.Option(None, "--operator", metavar="NAME"),
+    operator: str | None = typer.Option(None, "--operator", metavar="NAME", help="Who ran it, as recorded."),
     since: str | None = typer.Option(None, "--since", metavar="DATE", help="Started on or after (UTC, ISO 8601)."),
     until: str | None = typer.Option(None, "--until", metavar="DATE", help="Started before; a date includes its day."),
     result: str | None = typer.Option(

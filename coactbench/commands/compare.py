@@ -22,7 +22,7 @@ def register(app: typer.Typer) -> None:
 def compare(
     entries: list[Path] = typer.Argument(
         ...,
-        metavar="RUN_OR_CALIBRATION ...",
+        metavar="RUN_OR_CALIBRATION",
         help="Run files (analysed) or campaign folders; the first is the reference.",
     ),
     out: Path = typer.Option(Path("compare.html"), "-o", metavar="FILE.html", help="The figures, overlaid by kind."),

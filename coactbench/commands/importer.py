@@ -36,7 +36,7 @@ def import_command(
         metavar="PROTOCOL.yaml",
         help="The protocol the data were taken with (default: the kind's template).",
     ),
-    operator: str = typer.Option("", "--operator", metavar="NAME"),
+    operator: str = typer.Option("", "--operator", metavar="NAME", help="Who took the data (recorded)."),
     out: Path = typer.Option(..., "-o", metavar="RUN.h5", help="The run file to write."),
 ) -> None:
     """Import DATA.csv or DATA.mat as a run file (device=import) so that `analyze` and `report` work on it."""

@@ -109,7 +109,9 @@ def clearance(
 
 @model_app.command("inertia")
 def inertia(
-    rig_file: Path | None = typer.Option(None, "--rig", metavar="RIG.yaml"),
+    rig_file: Path | None = typer.Option(
+        None, "--rig", metavar="RIG.yaml", help="Rig file (default: the built-in paper rig)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
 ) -> None:
     """J1/J2 (paper II, Table I): the inertia the hand feels with and without co-actuation."""
@@ -137,11 +139,21 @@ def inertia(
 def mls(
     bits: int = typer.Option(..., "--bits", metavar="N", help="Register length: N = 2^bits - 1."),
     shift_period_s: float = typer.Option(..., "--shift-period", metavar="S", help="Shift period Δ in s."),
-    amplitude_deg: float = typer.Option(..., "--amplitude", metavar="DEG"),
+    amplitude_deg: float = typer.Option(
+        ..., "--amplitude", metavar="DEG", help="MLS amplitude in deg (the ±level of the signal)."
+    ),
     cutoff_hz: float | None = typer.Option(
         None, "--cutoff", metavar="HZ", help="f_max of Eq. 1 (default: the rig's cut-off)."
     ),
-    rig_file: Path | None = typer.Option(None, "--rig", metavar="RIG.yaml"),
+    command_hz: float = typer.Option(
+        100.0, "--command-hz", metavar="HZ", help="The protocol's command_hz: Δ must be a whole number of its periods."
+    ),
+    sample_hz: float = typer.Option(
+        1000.0, "--sample-hz", metavar="HZ", help="The protocol's sample_hz (a whole multiple of command_hz)."
+    ),
+    rig_file: Path | None = typer.Option(
+        None, "--rig", metavar="RIG.yaml", help="Rig file (default: the built-in paper rig)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
 ) -> None:
     """Check an MLS design against Eq. 1 and Eq. 2 and show its spectral envelope."""
@@ -154,6 +166,10 @@ def mls(
         raise InputError(f"--shift-period: must be > 0 s, got {shift_period_s:g}")
     if amplitude_deg <= 0:
         raise InputError(f"--amplitude: must be > 0 deg, got {amplitude_deg:g}")
+    if not 1.0 <= command_hz <= 10_000.0:
+        raise InputError(f"--command-hz: must be within 1..10000 Hz, got {command_hz:g}")
+    if not 1.0 <= sample_hz <= 20_000.0 or abs(sample_hz / command_hz - round(sample_hz / command_hz)) > 1e-9:
+        raise InputError(f"--sample-hz: must be a whole multiple of --command-hz within 1..20000 Hz, got {sample_hz:g}")
     rig = load_rig(rig_file).config
     tf = rig.usm.transfer_function
     natural_hz = math.sqrt(tf.den[-1] / tf.den[0]) / (2 * math.pi) if len(tf.den) == 3 else None
@@ -164,6 +180,9 @@ def mls(
         cutoff_hz if cutoff_hz is not None else rig_cutoff_hz(rig),
         natural_hz,
         settling_time_s=rig_settling_time_s(rig),
+        command_hz=command_hz,
+        sample_hz=sample_hz,
+        command_hz_max=rig.usm.command_hz_max,
     )
     data = {
         "length": d.length,

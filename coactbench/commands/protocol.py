@@ -15,6 +15,7 @@ from rich.console import Console
 
 from .. import kinds
 from ..errors import InputError, InputErrors
+from ..kinds.base import jsonable
 from ..planning import plan, template_text
 from ..protocol import load_protocol
 from ..rig import load_rig
@@ -87,6 +88,27 @@ def new(
     out.print(f"wrote {output}", markup=False)
 
 
+# --- schema -------------------------------------------------------------------------------
+
+
+@protocol_app.command("schema")
+def schema(
+    name: str | None = typer.Argument(
+        None,
+        metavar="KIND|rig|campaign",
+        help="A kind (default: a protocol of any kind), or rig, or campaign for those files.",
+    ),
+) -> None:
+    """Print the JSON Schema of protocol files (or of one kind's, of rig or of campaign files).
+
+    Point an editor's YAML support at it: yaml-language-server reads a first line
+    `# yaml-language-server: $schema=PATH` (the example files carry one), or a glob in its settings.
+    """
+    from ..schema import schema_for
+
+    sys.stdout.write(json.dumps(schema_for(name), indent=2) + "\n")
+
+
 # --- show ---------------------------------------------------------------------------------
 
 
@@ -101,6 +123,7 @@ def show(
     loaded = load_protocol(file, rig.config)
     p = plan(loaded, rig)
     if as_json:
-        sys.stdout.write(json.dumps(p, indent=2) + "\n")
+        # strict JSON: a non-finite figure is null, never NaN or Infinity
+        sys.stdout.write(json.dumps(jsonable(p), indent=2, allow_nan=False) + "\n")
         return
     render_plan(out, p)

@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
 
 def report(
     run_files: list[Path] = typer.Argument(
-        None, metavar="[RUN.h5 ...]", help="Analysed run files (default: every analysed run in ./runs)."
+        None, metavar="RUN.h5", help="Analysed run files (default: every analysed run in ./runs)."
     ),
     output: Path = typer.Option(
         None,

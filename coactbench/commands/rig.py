@@ -11,6 +11,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from ..backends import DeviceName
 from ..errors import DeviceError
 
 rig_app = typer.Typer(name="rig", help="Check the rig's devices.", no_args_is_help=True)
@@ -42,7 +43,9 @@ def check(
 @rig_app.command("tare")
 def tare(
     rig_file: Path = typer.Option(..., "--rig", metavar="RIG.yaml", help="The rig file to record the zero in."),
-    device: str = typer.Option("serial", "--device", help="serial (the real rig) or sim (the simulated one)."),
+    device: DeviceName = typer.Option(
+        "serial", "--device", metavar="{sim,serial}", help="serial (the real rig) or sim (the simulated one)."
+    ),
     operator: str = typer.Option("", "--operator", metavar="NAME", help="Who took the zero (recorded)."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the simulated rig (default: the rig's)."),
 ) -> None:

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ..backends import open_devices
+from ..backends import DeviceName, open_devices
 from ..errors import InputError, Interrupted
 from ..protocol import load_protocol
 from ..rig import load_rig
@@ -30,7 +30,9 @@ def run(
     rig_file: Path | None = typer.Option(
         None, "--rig", metavar="RIG.yaml", help="Rig file (default: the built-in paper rig)."
     ),
-    device: str = typer.Option("sim", "--device", help="sim (the simulated rig) or serial (the real rig)."),
+    device: DeviceName = typer.Option(
+        "sim", "--device", metavar="{sim,serial}", help="sim (the simulated rig) or serial (the real rig)."
+    ),
     out_dir: Path = typer.Option(Path("runs"), "--out", metavar="DIR", help="Folder for the run file."),
     out_file: Path | None = typer.Option(None, "-o", metavar="FILE.h5", help="Exact run file to write."),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the simulated rig (default: the rig's)."),
@@ -48,8 +50,6 @@ def run(
     ),
 ) -> None:
     """Run PROTOCOL.yaml and write runs/<UTC>_<name>.h5 (its path is printed); a sweep (z_width) writes a folder."""
-    if device not in ("sim", "serial"):
-        raise InputError(f"--device: {device!r} is not a device; use sim or serial")
     rig = load_rig(rig_file)
     loaded = load_protocol(protocol_file, rig.config)
     err = Console(stderr=True, highlight=False, soft_wrap=True)  # one line per warning, never wrapped

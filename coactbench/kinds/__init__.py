@@ -57,6 +57,20 @@ def get(name: str) -> Kind | None:
     return all_kinds().get(name)
 
 
+def unknown(name: object) -> str:
+    """What to say of a kind name that is not registered: the near miss if there is one, and the kinds."""
+    from ..yamlio import did_you_mean
+
+    known = names()
+    near = did_you_mean(str(name), known)
+    listed = ", ".join(known)
+    return (
+        f"unknown kind {name!r}{near} (expected one of {listed})"
+        if near
+        else f"unknown kind {name!r}; expected one of {listed}"
+    )
+
+
 def kind_of(model: Any) -> Kind:
     """The kind of a validated protocol model."""
     kind = get(model.kind)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol
 
 import numpy as np
-from pydantic import Field, ValidationInfo, field_validator, model_validator
+from pydantic import ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from ..storage import MODE_EXCITATION, MODE_FREE
 from ..yamlio import StrictModel
@@ -32,6 +32,12 @@ if TYPE_CHECKING:  # the heavy parts are imported where they are used
 
 class Bounds(StrictModel):
     """A lower bound, an upper bound or both, on one result (in its unit)."""
+
+    # what _some_bound requires, in the JSON Schema too (an editor flags a limit with neither)
+    model_config = ConfigDict(
+        **StrictModel.model_config,
+        json_schema_extra={"anyOf": [{"required": ["min"]}, {"required": ["max"]}]},
+    )
 
     min: float | None = None
     max: float | None = None

@@ -139,7 +139,7 @@ class Mls(Kind):
     )
 
     def physics(self, model: MlsProtocol, rig, at):
-        from ..analysis.signals import MLS_BITS_RANGE
+        from ..analysis.signals import MLS_BITS_RANGE, eq1_shift_period_advice
 
         errors, warnings = [], []
         if not MLS_BITS_RANGE[0] <= model.bits <= MLS_BITS_RANGE[1]:
@@ -171,7 +171,8 @@ class Mls(Kind):
                     ("shift_period_s",),
                     f"Eq. 1 fails: 1/(3*shift_period) = {band_hz:.1f} Hz does not "
                     f"exceed the rig's cut-off {cutoff_hz:.1f} Hz, so the MLS under-excites the top of "
-                    f"the band",
+                    f"the band; "
+                    + eq1_shift_period_advice(cutoff_hz, model.command_hz, model.sample_hz, rig.usm.command_hz_max),
                 )
             )
         if model.amplitude_deg > rig.geometry.link_range_deg:

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Issue 11 (part 3): odd random-phase multisines for the USM's best linear approximation (BLA),
 # its noise and its nonlinear distortions (Pintelon & Schoukens), with a T(s) fitted to it.
 kind: multisine

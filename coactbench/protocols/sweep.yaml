@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Paper V.A, Fig. 6: clearance against amplitude, until the link touches the constraint.
 kind: clearance_sweep
 name: clearance-sweep

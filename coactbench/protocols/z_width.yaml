@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schemas/protocol.schema.json
 # Z-width (Colgate & Brown): which admittance walls (virtual stiffness K, virtual damping B) the rig
 # renders stably and passively with a hand pressing on it, measured point by point and set beside the
 # sampled-data model's boundary (decision 0013). Each point is its own short run in a sweep folder.

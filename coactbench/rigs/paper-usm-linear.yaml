@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../schemas/rig.schema.json
 # The paper's prototype with a linear USM (exactly its T(s)), ideal encoders and no run-to-run scatter:
 # every run of a seed is the nominal physics. For tests of exact arithmetic; `--rig paper-usm-linear`.
 rig_id: paper-usm-linear

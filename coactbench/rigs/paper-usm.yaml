@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../../schemas/rig.schema.json
 # The paper's prototype (Tables I and II, Eq. 3), its USM as nonlinear as the paper's (0010): the built-in rig.
 rig_id: paper-usm-prototype
 description: 1-DOF co-actuation module driven by a GTUSM-60 ultrasonic motor, SRI M3701 force sensor at 0.16 m.

@@ -2,8 +2,16 @@
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from coactbench.analysis.signals import held_sequence, mls_design, mls_envelope_db, mls_sequence
+from coactbench.analysis.signals import (
+    eq1_shift_period_advice,
+    held_sequence,
+    mls_design,
+    mls_envelope_db,
+    mls_sequence,
+)
 
 
 def test_mls_sequence_is_kept():
@@ -75,3 +83,45 @@ def test_bad_inputs():
         mls_design(4, 0.02, -1.0)
     with pytest.raises(ValueError):
         held_sequence(np.ones(3), 0.0105, 0.001)
+
+
+def _advised(text: str) -> tuple[float | None, float]:
+    """The command_hz (None: unchanged) and shift_period_s an Eq. 1 advice names."""
+    import re
+
+    shift = float(re.search(r"shift_period_s: ([0-9.e+-]+)", text).group(1))
+    rate = re.search(r"command_hz: ([0-9.e+-]+)", text)
+    return (float(rate.group(1)) if rate else None), shift
+
+
+@given(
+    cutoff_hz=st.floats(0.5, 400.0),
+    command_hz=st.sampled_from([10.0, 20.0, 50.0, 100.0, 125.0, 200.0, 250.0, 500.0, 1000.0]),
+    command_hz_max=st.sampled_from([100.0, 250.0, 1000.0]),
+)
+def test_eq1_advice_names_a_shift_period_a_protocol_accepts(cutoff_hz, command_hz, command_hz_max):
+    """Whatever the rates, the advice is a design the validator takes (whole command periods, a
+    command rate that divides sample_hz within the driver's maximum) that meets Eq. 1, or it says none exists."""
+    sample_hz = 1000.0
+    text = eq1_shift_period_advice(cutoff_hz, command_hz, sample_hz, command_hz_max)
+    if "cannot be met" in text or "no command rate" in text:
+        allowed_hz = [sample_hz / n for n in range(1, 1001) if sample_hz / n <= command_hz_max]
+        assert max(allowed_hz) <= 3.0 * cutoff_hz  # one period at the fastest allowed rate is too long
+        return
+    rate_hz, shift_s = _advised(text)
+    rate_hz = command_hz if rate_hz is None else rate_hz
+    assert 1.0 / (3.0 * shift_s) > cutoff_hz  # Eq. 1
+    periods = shift_s * rate_hz
+    assert periods >= 1 - 1e-6 and abs(periods - round(periods)) <= 1e-6  # the protocol's own rule
+    assert abs(sample_hz / rate_hz - round(sample_hz / rate_hz)) <= 1e-6 and rate_hz <= max(command_hz, command_hz_max)
+
+
+def test_eq1_advice_on_the_paper_rig_says_the_driver_cannot_meet_it():
+    """The paper's rig: cut-off 53.9 Hz needs Δ < 6.18 ms, and the driver takes 100 Hz at most."""
+    text = eq1_shift_period_advice(53.9, 100.0, 1000.0, 100.0)
+    assert "Δ < 6.18 ms" in text and "exceeds the driver's 100 Hz: Eq. 1 cannot be met" in text
+    assert eq1_shift_period_advice(53.9, 100.0, 1000.0, 1000.0).endswith(
+        "command_hz: 200 with shift_period_s: 0.005 would"
+    )
+    assert eq1_shift_period_advice(10.0, 100.0) == "shift_period_s: 0.03 (3 command periods at 100 Hz) would satisfy it"
+    assert "not a whole number of 10 ms" in " ".join(mls_design(4, 0.005, 1.0, command_hz=100.0).warnings)

@@ -246,4 +246,5 @@ def test_a_bad_device_is_refused_before_the_folder_is_made(tmp_path, capsys):
     assert (
         main(["calibrate", str(REPO / "calibrations" / "paper-usm.yaml"), "--device", "simm", "--out", str(out)]) == 2
     )
-    assert "--device: 'simm' is not a device; use sim or serial" in capsys.readouterr().err and not out.exists()
+    said = " ".join(capsys.readouterr().err.replace("│", " ").split())  # typer's usage box, unwrapped
+    assert "'simm' is not one of 'sim', 'serial'" in said and not out.exists()

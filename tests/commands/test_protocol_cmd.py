@@ -36,7 +36,19 @@ CASES: dict[str, tuple[str, list[tuple[int, str, str]]]] = {
     "limits_not_a_mapping.yaml": ("builtin", [(6, "limits", "expected a mapping of keys, got a list")]),
     "missing_required.yaml": ("builtin", [(2, "hold_s", "required key is missing")]),
     "missing_kind.yaml": ("builtin", [(2, "kind", "required key is missing")]),
-    "unknown_kind.yaml": ("builtin", [(3, "kind", "unknown kind 'sine'; expected one of step, mls, free_space")]),
+    "kind_near_miss.yaml": ("builtin", [(2, "kind", "unknown kind 'virtual_wal'; did you mean 'virtual_wall'?")]),
+    "key_near_miss.yaml": (
+        "builtin",
+        [
+            (5, "hodl_s", "unknown key; did you mean 'hold_s'?"),
+            (2, "hold_s", "required key is missing"),
+            (7, "limits.delay_s.mx", "unknown key; did you mean 'max'?"),
+        ],
+    ),
+    "unknown_kind.yaml": (
+        "builtin",
+        [(3, "kind", "unknown kind 'sine'; did you mean 'multisine'? (expected one of step, mls, free_space")],
+    ),
     "bad_name.yaml": ("builtin", [(3, "name", "must match the pattern")]),
     "mls_bits_too_small.yaml": ("builtin", [(6, "bits", "greater than or equal to 2, got 1")]),
     "mls_bits_not_integer.yaml": ("builtin", [(6, "bits", "must be a whole number, got 4.5")]),
@@ -181,7 +193,7 @@ def test_examples_validate(capsys):
     warnings = [line for line in lines if line.startswith("warning: ")]
     assert len(warnings) == 1
     (warning,) = warnings
-    assert warning.startswith(f"warning: {EXAMPLES / 'mls.yaml'}:10: shift_period_s: ")
+    assert warning.startswith(f"warning: {EXAMPLES / 'mls.yaml'}:11: shift_period_s: ")
     assert "16.7 Hz" in warning and "cut-off" in warning and "Eq. 1" in warning
 
 
@@ -239,7 +251,10 @@ def test_new_writes_a_file_and_does_not_overwrite(tmp_path, capsys):
     path = tmp_path / "wall.yaml"
     assert main(["protocol", "new", "virtual_wall", "-o", str(path)]) == 0
     assert capsys.readouterr().out == f"wrote {path}\n"
-    assert path.read_text(encoding="utf-8").startswith("# Paper V.C")
+    first, modeline, third = path.read_text(encoding="utf-8").splitlines()[:3]
+    # the template names a schema beside it, and says how to write it
+    assert "coactbench protocol schema > protocol.schema.json" in first
+    assert modeline == "# yaml-language-server: $schema=protocol.schema.json" and third.startswith("# Paper V.C")
     path.write_text("mine", encoding="utf-8")
     assert main(["protocol", "new", "virtual_wall", "-o", str(path)]) == 2
     assert "already exists" in capsys.readouterr().err

@@ -21,10 +21,10 @@ def test_the_built_in_rig_has_no_ports(capsys):
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.splitlines() == [
-        "error: usm: <built-in paper-usm.yaml>:38: connection.usm.port: no port configured; "
+        "error: usm: <built-in paper-usm.yaml>:39: connection.usm.port: no port configured; "
         "give the USM driver board's serial port, e.g. /dev/ttyUSB0",
         "error: link_encoder: not read (it is read by the USM board)",
-        "error: force_sensor: <built-in paper-usm.yaml>:39: connection.force_sensor.port: no port configured; "
+        "error: force_sensor: <built-in paper-usm.yaml>:40: connection.force_sensor.port: no port configured; "
         "give the SRI M8128 box's serial port, e.g. /dev/ttyUSB0",
     ]
 

@@ -110,9 +110,9 @@ def test_a_serial_rig_without_ports_is_a_rig_file_error(tmp_path, monkeypatch, c
     monkeypatch.chdir(tmp_path)
     assert main(["run", str(PROTOCOLS / "step.yaml"), "--device", "serial"]) == 2
     assert capsys.readouterr().err.splitlines() == [
-        "error: <built-in paper-usm.yaml>:38: connection.usm.port: no port configured; "
+        "error: <built-in paper-usm.yaml>:39: connection.usm.port: no port configured; "
         "give the USM driver board's serial port, e.g. /dev/ttyUSB0",
-        "error: <built-in paper-usm.yaml>:39: connection.force_sensor.port: no port configured; "
+        "error: <built-in paper-usm.yaml>:40: connection.force_sensor.port: no port configured; "
         "give the SRI M8128 box's serial port, e.g. /dev/ttyUSB0",
     ]
     assert not list(tmp_path.iterdir())

@@ -1,0 +1,3 @@
+# bad: a mistyped kind
+kind: virtual_wal
+name: wall-typo
