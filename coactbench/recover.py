@@ -8,6 +8,10 @@ file holds (the channels cut to the shortest, as a killed writer may leave them 
 events (the live fixed-width table) and its truth, and writes `RUN.recovered.h5`: status
 `interrupted`, the reason, the hash of those samples, the original's name and SHA-256, in the
 HDF5 1.8 file format, closed normally. The original file is only read, never modified.
+
+A file whose writer recorded its final state but was stopped before it could close the file (a
+failed write on a full disk, or a kill in the close window; decision 0015) is copied the same
+way, keeping the status and reason it recorded, and only the rows that reached the file whole.
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ def recover_run(run_path: Path, out: Path | None = None) -> Recovered:
     run_path = Path(run_path)
     out = Path(out) if out is not None else recovered_path(run_path)
     run = read_run(run_path)
-    if not run.interrupted:
+    if run.final_form:
         raise InputError(
             f"{run_path}: its writer closed it (status {run.status}); any HDF5 reader opens it, there is nothing to recover"
         )
@@ -83,10 +87,16 @@ def _write_copy(run: RunData, path: Path, source_name: str, source_sha: str) -> 
         for key, value in run.attrs.items():
             f.attrs[key] = value
         f.attrs["format_version"] = FORMAT_VERSION  # the events are written with their codes, as version 2's
-        f.attrs["status"] = "interrupted"
-        f.attrs["status_reason"] = (
-            f"the writer was killed; recovered from {source_name}: {run.n} samples to t = {last_s:.3f} s"
-        )
+        if run.interrupted:
+            f.attrs["status"] = "interrupted"
+            f.attrs["status_reason"] = (
+                f"the writer was killed; recovered from {source_name}: {run.n} samples to t = {last_s:.3f} s"
+            )
+        else:  # the writer recorded its end (e.g. a failed write) but could not close the file: keep what it said
+            f.attrs["status_reason"] = (
+                f"{run.attrs.get('status_reason', '')}; recovered from {source_name}: "
+                f"{run.n} samples to t = {last_s:.3f} s"
+            ).lstrip("; ")
         f.attrs["samples_sha256"] = digest
         f.attrs["recovered_from"] = source_name
         f.attrs["recovered_from_sha256"] = source_sha

@@ -55,6 +55,9 @@ def show(
                 k: {"shape": list(v.shape), "dtype": str(v.dtype), "units": run.units[k]} for k, v in s.items()
             },
             "truth": sorted(run.truth),
+            "left_open": run.left_open,
+            "unwritten_rows": run.unwritten_rows,
+            "recorder_fault": _recorder_fault(run, duration),
             "timing": timing,
             "events": [
                 {"t": e.t, "level": e.level, "code": e.code, "message": e.message, "values": e.values}
@@ -68,15 +71,24 @@ def show(
     meta.add_column("key", no_wrap=True)
     meta.add_column("value", overflow="fold")  # hashes in full, folded, rather than cut
     style = STATUS_STYLE.get(run.status, "")
-    status = run.status + (
-        " (the writer never closed the file: it was killed or is still running; "
-        f"`coactbench recover {run_file}` writes a copy any HDF5 reader opens)"
-        if run.interrupted
-        else ""
-    )
-    meta.add_row("status", Text(status, style=style))
+    if run.interrupted:
+        note = (
+            " (the writer never closed the file: it was killed or is still running; "
+            f"`coactbench recover {run_file}` writes a copy any HDF5 reader opens)"
+        )
+    elif run.left_open:
+        note = (
+            " (the writer recorded this end but could not close the file; "
+            f"`coactbench recover {run_file}` writes a copy any HDF5 reader opens)"
+        )
+    else:
+        note = ""
+    meta.add_row("status", Text(run.status + note, style=style))
     if a.get("status_reason"):
         meta.add_row("reason", Text(str(a["status_reason"])))
+    fault = _recorder_fault(run, duration)
+    if fault:
+        meta.add_row("recorder fault", Text(fault, style="red"))
     for key in (
         "kind",
         "name",
@@ -148,6 +160,17 @@ def show(
         lvl = {"error": "red", "warning": "yellow"}.get(e.level, "")
         events.add_row(f"{e.t:.3f}", Text(e.level, style=lvl), e.code, Text(e.message))
     console.print(events)
+
+
+def _recorder_fault(run, duration_s: float) -> str:
+    """What a failed write cost the file, in words ("" when nothing was lost): the rows kept and those left out."""
+    reason = str(run.attrs.get("status_reason", ""))
+    if not run.unwritten_rows and not reason.startswith("recorder fault"):
+        return ""
+    text = f"the file holds the {run.n} samples ({duration_s:.3f} s) written before the fault"
+    if run.unwritten_rows:
+        text += f"; {run.unwritten_rows} rows after them never reached the disk and are left out"
+    return text
 
 
 def _range(values) -> tuple[str, str]:

@@ -111,3 +111,28 @@ def channel_unit(name: str) -> str:
 def value_key(name: str, unit: str) -> str:
     """The key of a number in an event's values: the name, then its unit in lower case ('force_x', 'N' -> 'force_x_n')."""
     return f"{name}_{unit.lower()}" if unit else name
+
+
+# ---- the recorder's durable record (decision 0015) ---------------------------------------------
+# /recorder holds two small contiguous datasets, allocated and written once before SWMR starts and
+# from then on rewritten in place with os.pwrite (never through HDF5): in-place writes need no new
+# disk space, so they still succeed on a full disk, and they create no HDF5 object, so they are
+# safe in SWMR mode at every moment.
+#
+# /recorder/committed (uint8, COMMITTED_BYTES): at its first 8-byte-aligned file offset, three
+# little-endian int64: the sample rows and the event rows that reached the file whole (written after
+# each successful flush: rows past them in the extent never did), and the state pointer
+# ((slot + 1) << 32 | bytes, 0 for none). Aligned 8-byte words never straddle a page, so a kill
+# cannot tear one.
+# /recorder/state (uint8, 2 x STATE_BYTES): two slots of UTF-8 JSON, the run's final state
+# ({"attrs": {...}, "events": [...]}); a new state goes to the slot not pointed at, then the pointer.
+RECORDER = "recorder"
+COMMITTED_BYTES = 32  # room for three aligned int64 words wherever HDF5 puts the block
+COMMITTED_WORDS = 3
+STATE_BYTES = 32768
+STATE_SLOTS = 2
+
+
+def aligned_offset(offset: int) -> int:
+    """The first 8-byte-aligned file offset at or after a dataset's: where the committed words live."""
+    return offset + (-offset % 8)

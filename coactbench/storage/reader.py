@@ -7,6 +7,14 @@ and is opened the way a SWMR reader would. `samples_sha256` recomputes the hash 
 stores (the SHA-256 over the SHA-256 digests of t, command, constraint, link, force and mode,
 as little-endian bytes), and `timing_stats` summarises the tick lateness channel.
 
+A file whose writer did not finish it (killed, or stopped by a failed write) still has the root
+status `running`: its recorder's durable record (`layout.RECORDER`, decision 0015) then says how
+many sample and event rows reached the file whole, which the reader trusts over the datasets'
+extents (HDF5 grows them before it writes the data, so a failed write leaves fill values inside),
+and the final state the writer recorded (status, reason, hash, extra attributes, events the
+table could not take), which the reader gives as the file's. Files without the record (written
+before it, or copies `recover` made) read as they are.
+
 Format 1 files (those written before events had codes) hold only (t, level, message) per
 event; `derive_v1_event` turns those messages into coded events with their numbers, so every
 reader sees the same `Event` whichever version wrote the file.
@@ -26,7 +34,19 @@ import h5py
 import numpy as np
 
 from ..errors import InputError
-from .layout import CHANNELS, FORMAT, FORMAT_VERSION, HASHED, channel_unit, value_key
+from .layout import (
+    CHANNELS,
+    COMMITTED_WORDS,
+    FORMAT,
+    FORMAT_VERSION,
+    HASHED,
+    RECORDER,
+    STATE_BYTES,
+    STATE_SLOTS,
+    aligned_offset,
+    channel_unit,
+    value_key,
+)
 
 
 @dataclass(frozen=True)
@@ -53,7 +73,10 @@ class RunData:
     units: dict[str, str]
     events: list[Event]
     truth: dict[str, np.ndarray] = field(default_factory=dict)
-    interrupted: bool = False  # the writer never closed it (status still 'running')
+    interrupted: bool = False  # the writer never recorded a final status (killed mid-run)
+    left_open: bool = False  # still flagged open for write: plain HDF5 tools refuse it, `recover` copies it
+    unwritten_rows: int = 0  # rows inside the datasets' extent that never reached the file (a failed write)
+    final_form: bool = True  # the root attributes hold the final status (else the durable record does)
 
     @property
     def status(self) -> str:
@@ -101,6 +124,55 @@ def open_run_file(path: Path | str) -> h5py.File:
         raise InputError(f"{path}: not a readable HDF5 file ({str(exc).split('(')[0].strip()})") from None
 
 
+@dataclass(frozen=True)
+class DurableRecord:
+    """What a writer's durable record says: rows and event rows in the file whole, and its final state."""
+
+    rows: int
+    event_rows: int
+    attrs: dict[str, Any]
+    events: list[Event]
+
+
+def durable_record(f: h5py.File) -> DurableRecord | None:
+    """The recorder's durable record of a file, or None (a file without one, or one that does not read)."""
+    if RECORDER not in f or "committed" not in f[RECORDER] or "state" not in f[RECORDER]:
+        return None
+    committed = f[RECORDER]["committed"]
+    offset = committed.id.get_offset()
+    if offset is None:
+        return None
+    skip = aligned_offset(int(offset)) - int(offset)
+    raw = committed[...].tobytes()[skip : skip + 8 * COMMITTED_WORDS]
+    if len(raw) < 8 * COMMITTED_WORDS:
+        return None
+    rows, event_rows, pointer = (int(w) for w in np.frombuffer(raw, dtype="<i8"))
+    attrs: dict[str, Any] = {}
+    events: list[Event] = []
+    slot, size = (pointer >> 32) - 1, pointer & 0xFFFFFFFF
+    if 0 <= slot < STATE_SLOTS and 0 < size <= STATE_BYTES:
+        try:
+            doc = json.loads(f[RECORDER]["state"][slot, :size].tobytes().decode("utf-8"))
+        except ValueError:  # a state that does not read is no state; the counts still hold
+            doc = {}
+        if isinstance(doc, dict) and isinstance(doc.get("attrs"), dict):
+            attrs = doc["attrs"]
+            for e in doc.get("events") or []:
+                try:
+                    events.append(
+                        Event(
+                            float(e["t"]),
+                            str(e["level"]),
+                            str(e["message"]),
+                            str(e["code"]),
+                            values_from_json(e["values"]),
+                        )
+                    )
+                except (KeyError, TypeError, ValueError):
+                    continue
+    return DurableRecord(max(rows, 0), max(event_rows, 0), attrs, events)
+
+
 def _root_attrs(f: Any, path: Path) -> dict[str, Any]:
     attrs = {k: attr_value(v) for k, v in f.attrs.items()}
     if attrs.get("format") != FORMAT:
@@ -114,7 +186,9 @@ def read_attrs(path: Path | str) -> dict[str, Any]:
     """A run file's root attributes only (status, hashes, the tares), without reading its samples."""
     path = Path(path)
     with open_run_file(path) as f:
-        return _root_attrs(f, path)
+        attrs = _root_attrs(f, path)
+        record = durable_record(f) if attrs.get("status") == "running" else None
+        return {**attrs, **record.attrs} if record is not None else attrs
 
 
 def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
@@ -124,6 +198,10 @@ def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
         attrs = _root_attrs(f, path)
         if "samples" not in f:
             raise InputError(f"{path}: run file has no /samples group")
+        # a file its writer finished says so at the root; one it did not, in the durable record
+        record = durable_record(f) if attrs.get("status") == "running" else None
+        if record is not None:
+            attrs.update(record.attrs)
         g = f["samples"]
         samples, units = {}, {}
         for name, _dtype, _shape, unit in CHANNELS:
@@ -131,14 +209,18 @@ def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
                 raise InputError(f"{path}: /samples/{name} is missing")
             samples[name] = g[name][...]
             units[name] = _text(g[name].attrs.get("units", unit))
-        n = min(v.shape[0] for v in samples.values())
-        samples = {k: v[:n] for k, v in samples.items()}  # a killed writer may leave channels uneven
+        extent = min(v.shape[0] for v in samples.values())  # a killed writer may leave channels uneven
+        # rows past the committed count are fill values HDF5 put in the grown extent, never data
+        n = min(extent, record.rows) if record is not None else extent
+        samples = {k: v[:n] for k, v in samples.items()}
         truth = {}
         if with_truth and "truth" in f:
             for name, ds in f["truth"].items():
                 truth[name] = ds[:n]
                 units["truth/" + name] = _text(ds.attrs.get("units", ""))
-        events = read_events(f["events"]) if "events" in f else []
+        events = read_events(f["events"], record.event_rows if record is not None else None) if "events" in f else []
+        if record is not None:
+            events += record.events  # recorded after the table could take no more (a full disk)
         return RunData(
             path=path,
             attrs=attrs,
@@ -149,12 +231,18 @@ def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
             events=events,
             truth=truth,
             interrupted=attrs.get("status") == "running",
+            left_open=bool(f.swmr_mode),
+            unwritten_rows=max(extent - n, 0),
+            final_form=record is None and attrs.get("status") != "running",
         )
 
 
-def read_events(ds: h5py.Dataset) -> list[Event]:
-    """The events of an /events table: coded as stored (format 2), or derived from the messages (format 1)."""
-    rows = ds[...]
+def read_events(ds: h5py.Dataset, committed: int | None = None) -> list[Event]:
+    """The events of an /events table: coded as stored (format 2), or derived from the messages (format 1).
+
+    `committed`: the rows the durable record says are whole; the rest of the extent is left out.
+    """
+    rows = ds[...] if committed is None else ds[: min(committed, ds.shape[0])]
     names = rows.dtype.names or ()
     events: list[Event] = []
     for row in rows:

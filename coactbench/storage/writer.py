@@ -3,26 +3,42 @@
 The writer opens the file in HDF5's single-writer/multiple-readers (SWMR) mode: the file on
 disk is consistent at every moment, so a run killed at any point (even SIGKILL) still opens
 and holds every sample flushed so far. Rows are buffered and flushed every `flush_s` of wall
-time (0.5 s) or every chunk of rows, whichever comes first. SWMR forbids new objects and
-attributes once it is on, so the final status, the hashes, the serial link counts and the
-events (as variable-length strings) are written after the SWMR file is closed, by reopening
-it normally. Until then, events live in a fixed-width table (see `layout`).
+time (0.5 s) or every chunk of rows, whichever comes first. Until the close, events live in a
+fixed-width table (see `layout`).
 
-The writer hashes the channels as it writes them; `samples_sha256` is the SHA-256 over the
-SHA-256 digests of t, command, constraint, link, force and mode in that order
+What reached the file is said by the recorder's durable record (`layout.RECORDER`, decision
+0015), rewritten in place with os.pwrite: after each successful flush, the sample and event rows
+that are in the file whole; at the close (or at a failed write), the run's final state (status,
+reason, end time, samples_sha256, the caller's extra attributes) as JSON. A reader trusts those
+counts over the datasets' extents, which HDF5 grows before the data are written.
+
+The close never reopens the SWMR file in place (a kill in that window left a file nothing could
+open). It records the final state in the SWMR file, closes it, then writes the final form (root
+attributes, events as variable-length strings) into a copy that is fsynced and renamed over the
+run file: whatever moment the process dies, the run file is either the SWMR file, which reads
+with its final state, or the final form. Without room for the copy the SWMR file stays, and
+reads the same in coactbench.
+
+The writer hashes the channels as their rows reach the file; `samples_sha256` is the SHA-256
+over the SHA-256 digests of t, command, constraint, link, force and mode in that order
 (little-endian bytes). tick_late is left out so two runs with the same seed hash the same.
 
 A write that fails (a full disk, a file-size limit, a vanished medium) raises RecorderError
-with the operating system's reason; the HDF5 handles are then parked, never closed.
+with the operating system's reason; the writer then refuses further writes, the final state
+still goes to the durable record (in place: it needs no new disk space), and the HDF5 handles
+are parked, never closed.
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
 import numbers
+import os
 import platform
+import shutil
 import socket
 import time
 import uuid
@@ -38,6 +54,8 @@ from ..errors import InputError
 from .files import os_error_reason, utc_now
 from .layout import (
     CHANNELS,
+    COMMITTED_BYTES,
+    COMMITTED_WORDS,
     EVENT_CODES,
     EVENT_FINAL,
     EVENT_LIVE,
@@ -49,8 +67,12 @@ from .layout import (
     MESSAGE_BYTES,
     NX_DATA_LINK,
     NX_ENTRY,
+    RECORDER,
+    STATE_BYTES,
+    STATE_SLOTS,
     STATUSES,
     VALUES_BYTES,
+    aligned_offset,
     channel_attrs,
 )
 from .reader import Event
@@ -60,6 +82,40 @@ _ABANDONED: list = []  # HDF5 handles of files whose writes failed (see RunWrite
 
 class RecorderError(OSError):
     """The run file could not be written (a full disk, a file-size limit, a vanished medium)."""
+
+
+class _NoRoom(OSError):
+    """The disk space a flush needs could not be reserved; HDF5 was not asked to write anything."""
+
+
+# errors of a reservation that mean "no room"; any other (a file system without fallocate) means "cannot tell"
+_NO_ROOM = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT}
+# what a flush may add besides whole chunks: chunk-index blocks, object-header updates, the free-space manager
+_METADATA_SLACK_BYTES = 64 * 1024
+
+
+def _reached(step: str) -> None:
+    """A named moment of the close ("state", "swmr-closed", "copied", "finalised", "replaced").
+
+    Does nothing: the tests replace it to kill the process at that very moment.
+    """
+
+
+def _json_default(value: Any) -> Any:
+    """numpy numbers and arrays in the durable state, as plain JSON numbers and lists."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot record {type(value).__name__} in the run's state")
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def event_values(values: Mapping[str, float] | None) -> dict[str, float]:
@@ -124,8 +180,39 @@ class RunWriter:
             raise InputError(f"{self.path}: the run file already exists; run files are never overwritten")
         self.chunk = chunk_rows
         self.flush_s = flush_s
-        self.f = h5py.File(self.path, "w", libver="latest")
-        root = self.f.attrs
+        self.datasets: dict[str, h5py.Dataset] = {}
+        # rows wait as tuples: appending a tuple costs far less than writing numpy scalars
+        self.rows: list[tuple] = []
+        self.truth_rows: list[tuple[float, ...]] = []
+        self.truth_names = dict(truth_names or {})
+        self.events: list[Event] = []
+        self._values_json: list[str] = []  # each event's values as stored, beside self.events
+        self._pending_events = 0
+        self._events_written = 0  # event rows in the file whole (the committed count)
+        self.n_rows = 0  # sample rows in the file whole (the committed count)
+        self.hashers = {name: hashlib.sha256() for name in HASHED}
+        self.fault = ""  # the operating system's reason once a write failed; nothing is written after
+        self._intact = False  # the fault came before HDF5 wrote anything (no room reserved): it can close
+        self.closed = False
+        self.final_form = False  # the close wrote the final form (root attributes, variable-length events)
+        self._state_ptr = 0
+        self._fd = -1
+        self.f: h5py.File | None = None
+        try:
+            self._create(attrs, protocol_yaml, rig_yaml)
+        except (OSError, RuntimeError) as exc:
+            # a disk that is full already: leave no half-made file behind, and never tear down the handle
+            if self.f is not None:
+                _ABANDONED.append(self.f)
+            if self._fd >= 0:
+                os.close(self._fd)
+            self.path.unlink(missing_ok=True)
+            raise RecorderError(os_error_reason(exc)) from None
+        self._last_flush = time.monotonic()
+
+    def _create(self, attrs: dict[str, Any], protocol_yaml: str, rig_yaml: str) -> None:
+        self.f = f = h5py.File(self.path, "w", libver="latest")
+        root = f.attrs
         base = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
@@ -143,17 +230,14 @@ class RunWriter:
         for key, value in base.items():
             root[key] = value
         self.run_id = str(root["run_id"])
-        self.f.create_group("protocol").attrs["yaml"] = protocol_yaml
-        self.f.create_group("rig").attrs["yaml"] = rig_yaml
-        samples = self.f.create_group("samples")
+        f.create_group("protocol").attrs["yaml"] = protocol_yaml
+        f.create_group("rig").attrs["yaml"] = rig_yaml
+        samples = f.create_group("samples")
         samples.attrs.update(
             {"NX_class": "NXdata", "signal": "constraint", "axes": "t", "auxiliary_signals": ["command", "link"]}
         )
-        add_nexus_entry(self.f)
-        self.datasets: dict[str, h5py.Dataset] = {}
-        # rows wait as tuples: appending a tuple costs far less than writing numpy scalars
-        self.rows: list[tuple] = []
-        self.truth_rows: list[tuple[float, ...]] = []
+        add_nexus_entry(f)
+        chunk_rows = self.chunk
         for name, dtype, shape, unit in CHANNELS:
             ds = samples.create_dataset(
                 name, shape=(0, *shape), maxshape=(None, *shape), chunks=(chunk_rows, *shape), dtype=dtype
@@ -161,24 +245,28 @@ class RunWriter:
             ds.attrs["units"] = unit
             ds.attrs.update(channel_attrs(name, unit))
             self.datasets[name] = ds
-        self.truth_names = dict(truth_names or {})
         if self.truth_names:
-            truth = self.f.create_group("truth")
+            truth = f.create_group("truth")
             truth.attrs["description"] = "noise-free simulator states at each sample tick"
             for name, unit in self.truth_names.items():
                 ds = truth.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(chunk_rows,), dtype="<f8")
                 ds.attrs["units"] = unit
                 self.datasets["truth/" + name] = ds
-        self.events_ds = self.f.create_dataset("events", shape=(0,), maxshape=(None,), chunks=(64,), dtype=EVENT_LIVE)
+        self.events_ds = f.create_dataset("events", shape=(0,), maxshape=(None,), chunks=(64,), dtype=EVENT_LIVE)
         self.events_ds.attrs["units"] = EVENTS_UNITS
-        self.events: list[Event] = []
-        self._values_json: list[str] = []  # each event's values as stored, beside self.events
-        self._pending_events = 0
-        self.f.swmr_mode = True
-        self.n_rows = 0  # rows written to the file
-        self.hashers = {name: hashlib.sha256() for name in HASHED}
-        self._last_flush = time.monotonic()
-        self.closed = False
+        recorder = f.create_group(RECORDER)
+        recorder.attrs["description"] = (
+            "what reached the file: the sample and event rows written whole, and the run's final state "
+            "(decision 0015); rewritten in place, read by coactbench for a file its writer did not finish"
+        )
+        committed = recorder.create_dataset("committed", data=np.zeros(COMMITTED_BYTES, dtype="u1"))
+        state = recorder.create_dataset("state", data=np.zeros((STATE_SLOTS, STATE_BYTES), dtype="u1"))
+        f.flush()  # allocates and writes both blocks: from here on they are only overwritten
+        self._committed_at = aligned_offset(int(committed.id.get_offset()))
+        self._state_at = int(state.id.get_offset())
+        del committed, state  # HDF5 never touches them again; only os.pwrite below does
+        f.swmr_mode = True
+        self._fd = os.open(self.path, os.O_WRONLY)
 
     def append(
         self,
@@ -196,6 +284,32 @@ class RunWriter:
             self.truth_rows.append(truth)
         if len(self.rows) >= self.chunk or time.monotonic() - self._last_flush >= self.flush_s:
             self.flush()
+
+    def append_block(
+        self,
+        t: np.ndarray,
+        command: np.ndarray,
+        constraint: np.ndarray,
+        link: np.ndarray,
+        force: np.ndarray,
+        mode: np.ndarray,
+        tick_late: np.ndarray | None = None,
+    ) -> None:
+        """Append many rows at once (the importer's chunks), written and flushed at once; force is n x 3."""
+        self.flush()  # rows appended one by one go first, in order
+        n = len(t)
+        columns = {
+            "t": np.asarray(t, dtype="<f8"),
+            "command": np.asarray(command, dtype="<f8"),
+            "constraint": np.asarray(constraint, dtype="<f8"),
+            "link": np.asarray(link, dtype="<f8"),
+            "force": np.asarray(force, dtype="<f8").reshape(n, 3),
+            "mode": np.asarray(mode, dtype="u1"),
+            "tick_late": np.zeros(n) if tick_late is None else np.asarray(tick_late, dtype="<f8"),
+        }
+        if any(len(v) != n for v in columns.values()):
+            raise ValueError("append_block: the columns differ in length")
+        self._flush_guarded(columns)
 
     def event(
         self, t: float, level: str, message: str, *, code: str = "info", values: Mapping[str, float] | None = None
@@ -231,43 +345,59 @@ class RunWriter:
         """Write buffered rows and events to the file and make them durable for readers.
 
         A failed write raises RecorderError with the operating system's reason; the rows stay
-        buffered.
+        buffered, uncounted, and every later write is refused with the same reason (after a
+        failed flush HDF5's view of the file cannot be trusted to grow it further).
         """
-        try:
-            self._write_buffered()
-        except (OSError, RuntimeError) as exc:  # h5py raises either for a failed write
-            raise RecorderError(os_error_reason(exc)) from None
+        self._flush_guarded(None)
 
-    def _write_buffered(self) -> None:
-        n = len(self.rows)
-        if n:
-            start, stop = self.n_rows, self.n_rows + n
-            table = np.array(self.rows, dtype="<f8")
-            columns = {
-                "t": table[:, 0],
-                "command": table[:, 1],
-                "constraint": table[:, 2],
-                "link": table[:, 3],
-                "force": table[:, 4:7],
-                "mode": table[:, 7].astype("u1"),
-                "tick_late": table[:, 8],
-            }
+    def _flush_guarded(self, block: dict[str, np.ndarray] | None) -> None:
+        if self.fault:
+            raise RecorderError(self.fault)
+        try:
+            self._write_buffered(block)
+        except (OSError, RuntimeError) as exc:  # h5py raises either for a failed write
+            self.fault = os_error_reason(exc)
+            self._intact = isinstance(exc, _NoRoom)  # HDF5 wrote nothing of this flush: it can still close
+            raise RecorderError(self.fault) from None
+
+    def _buffered_columns(self) -> dict[str, np.ndarray]:
+        table = np.array(self.rows, dtype="<f8")
+        return {
+            "t": table[:, 0],
+            "command": table[:, 1],
+            "constraint": table[:, 2],
+            "link": table[:, 3],
+            "force": table[:, 4:7],
+            "mode": table[:, 7].astype("u1"),
+            "tick_late": table[:, 8],
+        }
+
+    def _write_buffered(self, block: dict[str, np.ndarray] | None = None) -> None:
+        from_rows = block is None and bool(self.rows)
+        columns = self._buffered_columns() if from_rows else block
+        digests: list[tuple[str, bytes]] = []  # hashed only once the rows are in the file
+        stop = self.n_rows
+        n_new = 0 if columns is None else len(columns["t"])
+        self._reserve(self.n_rows, self.n_rows + n_new, self._pending_events)
+        if columns is not None:
+            start = self.n_rows
+            stop = start + len(columns["t"])
+            # the extent grows before the data are written: a failed write leaves fill values
+            # inside it, which is why readers trust the committed count and not the extent
             for name, _, shape, _ in CHANNELS:
                 ds = self.datasets[name]
                 ds.resize((stop, *shape))
                 data = np.ascontiguousarray(columns[name])
                 ds[start:stop] = data
                 if name in self.hashers:
-                    self.hashers[name].update(data.tobytes())
-            if self.truth_rows:
+                    digests.append((name, data.tobytes()))
+            if from_rows and self.truth_rows:
                 truth = np.array(self.truth_rows, dtype="<f8")
                 for j, tname in enumerate(self.truth_names):
                     ds = self.datasets["truth/" + tname]
                     ds.resize((stop,))
                     ds[start:stop] = truth[:, j]
-            self.n_rows = stop
-            self.rows.clear()
-            self.truth_rows.clear()
+        events_stop = self._events_written
         if self._pending_events:
             new = zip(self.events[-self._pending_events :], self._values_json[-self._pending_events :])
             rows = np.array(
@@ -286,38 +416,206 @@ class RunWriter:
             old = self.events_ds.shape[0]
             self.events_ds.resize((old + len(rows),))
             self.events_ds[old:] = rows
-            self._pending_events = 0
+            events_stop = old + len(rows)
+        assert self.f is not None
         self.f.flush()
+        # every byte above is in the file now: count it, hash it, then say so in the durable record
+        for name, written in digests:
+            self.hashers[name].update(written)
+        self.n_rows = stop
+        if from_rows:
+            self.rows.clear()
+            self.truth_rows.clear()
+        self._events_written = events_stop
+        self._pending_events = 0
+        self._commit()
         self._last_flush = time.monotonic()
 
+    def _reserve(self, start: int, stop: int, n_events: int) -> None:
+        """Make sure the disk has room for what this flush writes, before HDF5 writes any of it.
+
+        HDF5 grows the file as it writes, and a write that fails half way (a full disk) leaves its
+        superblock pointing past the file's end: the file then opens nowhere. So the bytes the
+        flush will add (the whole chunks it starts, and some metadata) are allocated first with
+        posix_fallocate past the file's end; if that fails the flush raises _NoRoom with the file
+        untouched since the last flush. HDF5 trims the file back to what it used when it flushes.
+        """
+        if stop == start and not n_events:
+            return
+        new_bytes = _METADATA_SLACK_BYTES
+        for _name, dtype, shape, _ in CHANNELS:
+            new_bytes += _new_chunk_bytes(start, stop, self.chunk, np.dtype(dtype).itemsize * int(np.prod(shape)))
+        new_bytes += len(self.truth_names) * _new_chunk_bytes(start, stop, self.chunk, 8)
+        old_events = self.events_ds.shape[0]
+        new_bytes += _new_chunk_bytes(old_events, old_events + n_events, 64, EVENT_LIVE.itemsize)
+        assert self.f is not None
+        # from HDF5's own end of file: a reservation made for an earlier flush and not used is reused
+        end = int(self.f.id.get_filesize())
+        try:
+            os.posix_fallocate(self._fd, end, new_bytes)
+        except OSError as exc:
+            if exc.errno in _NO_ROOM:
+                raise _NoRoom(exc.errno, os.strerror(exc.errno)) from None
+            # a file system that cannot reserve: write without it, the committed count still guards the rows
+
+    def _commit(self) -> None:
+        """The committed words (rows, event rows, state pointer), in place at their aligned offset."""
+        words = np.array([self.n_rows, self._events_written, self._state_ptr], dtype="<i8")
+        assert words.size == COMMITTED_WORDS
+        os.pwrite(self._fd, words.tobytes(), self._committed_at)
+
+    def _record_state(self, attrs: dict[str, Any]) -> None:
+        """The run's final state (root attributes, and the events not in the table) into the durable record.
+
+        In place, into the slot the pointer does not name, then the pointer: a kill in between
+        leaves the previous state. Events that do not fit the slot are left out, and counted.
+        """
+        unwritten = [
+            {"t": e.t, "level": e.level, "message": e.message, "code": e.code, "values": v}
+            for e, v in zip(self.events[self._events_written :], self._values_json[self._events_written :])
+        ]
+        doc: dict[str, Any] = {"attrs": attrs, "events": unwritten}
+        data = json.dumps(doc, default=_json_default, separators=(",", ":")).encode("utf-8")
+        while len(data) > STATE_BYTES and doc["events"]:
+            doc["events"] = doc["events"][:-1]
+            doc["events_left_out"] = len(unwritten) - len(doc["events"])
+            data = json.dumps(doc, default=_json_default, separators=(",", ":")).encode("utf-8")
+        if len(data) > STATE_BYTES:  # the caller's extra attributes are too many: the status at least
+            keep = ("status", "status_reason", "ended_utc", "samples_sha256")
+            doc = {"attrs": {k: attrs[k] for k in keep if k in attrs}, "events": []}
+            data = json.dumps(doc, default=_json_default, separators=(",", ":")).encode("utf-8")
+        slot = 1 if (self._state_ptr >> 32) == 1 else 0
+        os.pwrite(self._fd, data, self._state_at + slot * STATE_BYTES)
+        self._state_ptr = ((slot + 1) << 32) | len(data)
+        self._commit()
+
     def samples_sha256(self) -> str:
+        """The hash of the rows in the file (rows still buffered, or lost to a failed write, are not in it)."""
         outer = hashlib.sha256()
         for name in HASHED:
             outer.update(self.hashers[name].digest())
         return outer.hexdigest()
 
     def close(self, status: str, reason: str = "", extra_attrs: dict[str, Any] | None = None) -> None:
-        """Flush, then mark the file with its final status and reason; the file is immutable after."""
+        """Flush, record the final status and reason, and write the final form; the file is immutable after.
+
+        A failed flush still records the state (in place, on a full disk too) and re-raises
+        RecorderError: the file then reads with that status, the reason, and the rows that
+        reached it.
+        """
         if self.closed:
             return
         if status not in STATUSES:
             raise ValueError(f"bad status {status!r}")
+        self.closed = True
+        final: dict[str, Any] = {"status": status, "status_reason": reason, "ended_utc": utc_now()}
+        final.update(extra_attrs or {})
         try:
             self.flush()
         except RecorderError:
-            self.closed = True
-            self._abandon()
+            final["samples_sha256"] = self.samples_sha256()
+            try:
+                self._record_state(final)
+            except OSError:
+                pass  # the medium is gone altogether: the committed rows still read, as a killed run's
+            if self._intact:
+                self._close_intact(final)
+            else:
+                self._abandon()
             raise
+        final["samples_sha256"] = self.samples_sha256()
+        try:
+            self._record_state(final)
+        except OSError as exc:
+            self.fault = os_error_reason(exc)
+            self._abandon()
+            raise RecorderError(self.fault) from None
+        _reached("state")  # from here a kill leaves a file that reads with its final status
+        assert self.f is not None
         self.f.close()
-        self.closed = True
-        with h5py.File(self.path, "r+") as f:
-            f.attrs["status"] = status
-            f.attrs["status_reason"] = reason
-            f.attrs["ended_utc"] = utc_now()
-            f.attrs["samples_sha256"] = self.samples_sha256()
-            for key, value in (extra_attrs or {}).items():
-                f.attrs[key] = value
-            del f["events"]
-            rows = [(e.t, e.level, e.message, e.code, values) for e, values in zip(self.events, self._values_json)]
-            ev = f.create_dataset("events", data=np.array(rows, dtype=EVENT_FINAL), maxshape=(None,), chunks=True)
-            ev.attrs["units"] = EVENTS_UNITS
+        os.close(self._fd)
+        _reached("swmr-closed")
+        self.final_form = self._write_final_form(final)
+
+    def _close_intact(self, final: dict[str, Any]) -> None:
+        """After a refused reservation HDF5 has nothing left to write: close the file, so plain tools open it too.
+
+        It holds every row committed, and the final state in the durable record; the final form
+        follows if there is room for it after all.
+        """
+        assert self.f is not None
+        try:
+            self.f.close()
+        except (OSError, RuntimeError):
+            self._abandon()
+            return
+        os.close(self._fd)
+        self.final_form = self._write_final_form(final)
+
+    def _write_final_form(self, final: dict[str, Any]) -> bool:
+        """The final form in a copy beside the run file, fsynced and renamed over it; False if there was no room.
+
+        The copy is named `.NAME.h5.closing`, which no folder listing takes for a run file. A
+        kill leaves it behind, and the run file intact.
+        """
+        tmp = self.path.with_name(f".{self.path.name}.closing")
+        size = self.path.stat().st_size
+        if not _room_for_copy(self.path.parent, size):
+            return False  # the SWMR file stays: it reads with its final state
+        try:
+            tmp.unlink(missing_ok=True)
+            shutil.copyfile(self.path, tmp)
+            _reached("copied")
+            f = h5py.File(tmp, "r+")
+            try:
+                for key, value in final.items():
+                    f.attrs[key] = value
+                del f["events"]
+                rows = [(e.t, e.level, e.message, e.code, values) for e, values in zip(self.events, self._values_json)]
+                ev = f.create_dataset("events", data=np.array(rows, dtype=EVENT_FINAL), maxshape=(None,), chunks=True)
+                ev.attrs["units"] = EVENTS_UNITS
+            except BaseException:
+                _ABANDONED.append(f)  # a handle whose writes failed is never torn down (see _abandon)
+                raise
+            f.close()
+            _reached("finalised")
+            _fsync(tmp)
+            os.replace(tmp, self.path)
+            _reached("replaced")
+            _fsync_folder(self.path.parent)
+        except (OSError, RuntimeError):
+            tmp.unlink(missing_ok=True)  # the disk filled during the copy: the SWMR file stays
+            return False
+        return True
+
+
+def _new_chunk_bytes(start: int, stop: int, chunk_rows: int, row_bytes: int) -> int:
+    """The bytes of the chunks rows start..stop begin (a chunk is allocated whole when its first row is written)."""
+    first_new = -(-start // chunk_rows)
+    last = -(-stop // chunk_rows)
+    return max(last - first_new, 0) * chunk_rows * row_bytes
+
+
+def _room_for_copy(folder: Path, size: int) -> bool:
+    """Room on the disk, and under the process's file-size limit, for a copy of `size` bytes and its new events."""
+    import resource
+
+    need = size + 1_000_000
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    if soft != resource.RLIM_INFINITY and soft < need:
+        return False
+    return shutil.disk_usage(folder).free >= need
+
+
+def _fsync_folder(folder: Path) -> None:
+    """The rename made durable; a folder that cannot be opened for it (some file systems) is left as it is."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
