@@ -295,20 +295,19 @@ class SweepHand(Hand):
 
 
 def _motion_figure(ctx, prefix: str):
-    from ..report.plotting import C_LIMIT, C_MODEL, C_OUT, finish, new_figure, thin
+    from ..report.plotting import C_LIMIT, C_MODEL, C_OUT, finish, legend_below, new_figure, thin
 
     s = ctx.run.samples
     t, link, constraint = s["t"], s["link"], s["constraint"]
     max_c = ctx.max_clearance_deg
     contacts = [e.t for e in ctx.run.events if e.code == "contact_begin"]
-    fig = new_figure(4.4)
+    fig = new_figure(5.0)
     ax_a, ax_b = fig.subplots(2, 1, sharex=True)
     tt, ll, cc = thin(t, link, constraint)
     ax_a.plot(tt, ll, color=C_OUT, lw=0.9, label="link")
     ax_a.plot(tt, cc, color=C_MODEL, lw=0.8, ls="--", label="constraint")
     ax_a.set_ylabel("angle (deg)")
     ax_a.set_title("(a) link motion")
-    ax_a.legend(loc="upper left", ncols=2)
     tt, gap = thin(t, link - constraint)
     ax_b.plot(tt, gap, color=C_OUT, lw=0.8, label="link − constraint")
     for sign in (1, -1):
@@ -321,7 +320,7 @@ def _motion_figure(ctx, prefix: str):
     ax_b.set_ylabel("clearance (deg)")
     ax_b.set_xlabel("time (s)")
     ax_b.set_title("(b) clearance over time")
-    ax_b.legend(loc="upper left", ncols=3)
+    legend_below(fig, ncols=3)
     return finish(
         fig,
         f"{prefix}-motion",
@@ -330,7 +329,7 @@ def _motion_figure(ctx, prefix: str):
 
 
 def _fit_figure(ctx, prefix: str, kind: ClearanceSweep):
-    from ..report.plotting import C_LIMIT, C_MODEL, C_OUT, C_PAPER, finish, fmt, new_figure, vline
+    from ..report.plotting import C_LIMIT, C_MODEL, C_OUT, C_PAPER, finish, fmt, legend_below, new_figure
 
     max_c = ctx.max_clearance_deg
     rows = [
@@ -340,7 +339,7 @@ def _fit_figure(ctx, prefix: str, kind: ClearanceSweep):
     ]
     amps = np.array([abs(float(r["amplitude_deg"])) for r in rows])
     gaps = np.array([abs(float(r["clearance_deg"])) for r in rows])
-    fig = new_figure(3.6)
+    fig = new_figure(4.6)
     ax = fig.add_subplot()
     if amps.size:
         ax.plot(amps, gaps, ls="none", marker="o", ms=4, color=C_OUT, label="half-cycles")
@@ -370,15 +369,41 @@ def _fit_figure(ctx, prefix: str, kind: ClearanceSweep):
         ls=":",
         label=f"paper {p_slope:g}·A − {abs(p_icpt):g}° (Eq. 10)",
     )
-    ax.axhline(max_c, color=C_LIMIT, lw=0.9, ls="--", label=f"max clearance {max_c:g}°")
-    vline(ax, collision, f"collision at {fmt(collision, 4)}°", color=C_LIMIT, lw=0.8, ls=":")
-    vline(ax, predicted, f"predicted {fmt(predicted, 4)}°", color=C_MODEL, lw=0.8, ls=":")
+    ax.axhline(max_c, color="#333333", lw=0.9, ls=(0, (1, 1.5)), label=f"max clearance {max_c:g}°")
+    # the collision as measured (a solid line and a filled marker where it meets the max clearance) and
+    # as the model predicts it (dashed, an open marker): two styles, not two shades
+    if collision is not None:
+        ax.axvline(collision, color=C_LIMIT, lw=1.4, ls="-", alpha=0.85)
+        ax.plot(
+            [collision],
+            [max_c],
+            marker="X",
+            ms=9,
+            color=C_LIMIT,
+            ls="-",
+            lw=1.4,
+            label=f"collision, measured: {fmt(collision, 4)}°",
+        )
+    if predicted is not None:
+        ax.axvline(predicted, color=C_MODEL, lw=1.2, ls="--")
+        ax.plot(
+            [predicted],
+            [max_c],
+            marker="o",
+            ms=8,
+            mfc="white",
+            mew=1.6,
+            color=C_MODEL,
+            ls="--",
+            lw=1.2,
+            label=f"collision, predicted (Eq. 5–9): {fmt(predicted, 4)}°",
+        )
     ax.set_xlim(0, a_hi)
     ax.set_ylim(bottom=0)
     ax.set_xlabel("link amplitude A (deg)")
     ax.set_ylabel("clearance (deg)")
     ax.set_title("(c) clearance against amplitude")
-    ax.legend(loc="upper left")
+    legend_below(fig, ncols=2)
     return finish(
         fig,
         f"{prefix}-fit",

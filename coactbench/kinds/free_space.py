@@ -263,19 +263,18 @@ class RandomMotionHand(Hand):
 
 
 def _force_figure(ctx, prefix: str, kind: FreeSpace):
-    from ..report.plotting import C_FORCE, C_MODEL, C_OUT, C_PAPER, finish, new_figure, thin
+    from ..report.plotting import C_FORCE, C_MODEL, C_OUT, C_PAPER, finish, legend_below, new_figure, thin
 
     s = ctx.run.samples
     t = s["t"]
     force = s["force"][:, ctx.force_axis]
     f_max, f_rms = ctx.number("back_driving_force_max_n"), ctx.number("back_driving_force_rms_n")
-    fig = new_figure(3.6)
+    fig = new_figure(4.4)
     ax_l, ax_f = fig.subplots(2, 1, sharex=True, height_ratios=[1.2, 2])
     tt, ll, cc = thin(t, s["link"], s["constraint"])
     ax_l.plot(tt, ll, color=C_OUT, lw=0.9, label="link")
     ax_l.plot(tt, cc, color=C_MODEL, lw=0.8, ls="--", label="constraint")
     ax_l.set_ylabel("angle (deg)")
-    ax_l.legend(loc="upper right", ncols=2)
     tt, ff = thin(t, force)
     ax_f.plot(tt, ff, color=C_FORCE, lw=0.7, label="back-driving force")
     if f_max is not None:
@@ -287,7 +286,9 @@ def _force_figure(ctx, prefix: str, kind: FreeSpace):
     ax_f.set_ylabel("force at the tip (N)")
     ax_f.set_xlabel("time (s)")
     ax_f.set_title("Back-driving force in free space" + (f" (rms {f_rms:.3g} N)" if f_rms is not None else ""))
-    ax_f.legend(loc="upper right", ncols=3)
+    reach = max([float(np.max(np.abs(ff))) if ff.size else 0.0, paper.value, f_max or 0.0])
+    ax_f.set_ylim(-1.15 * reach, 1.15 * reach)
+    legend_below(fig, ncols=3)
     return finish(
         fig,
         f"{prefix}-force",
@@ -300,7 +301,7 @@ def _friction_figure(ctx, prefix: str):
     from scipy.signal import savgol_filter
 
     from ..analysis.backdrive import tip_kinematics
-    from ..report.plotting import C_FORCE, C_MODEL, even_pick, finish, fmt, new_figure
+    from ..report.plotting import C_FORCE, C_MODEL, even_pick, finish, fmt, legend_below, new_figure
 
     s = ctx.run.samples
     t = s["t"]
@@ -314,7 +315,7 @@ def _friction_figure(ctx, prefix: str):
     near, _ = contact_mask(s, ctx.max_clearance_deg, ctx.resolution_deg, 1.0 / ctx.sample_period_s)
     idx = np.nonzero(~near)[0]
     idx = idx[even_pick(idx.size)]
-    fig = new_figure(3.4)
+    fig = new_figure(4.0)
     ax = fig.add_subplot()
     ax.plot(
         v[idx],
@@ -340,13 +341,13 @@ def _friction_figure(ctx, prefix: str):
     ax.set_xlabel("tip velocity v (m/s)")
     ax.set_ylabel("force − m·a (N)" if mass is not None else "force (N)")
     title = "Force against velocity: Coulomb and viscous friction"
-    if mass is not None:
-        title += f" (inertia m·a removed, m = {mass:.3g} kg)"
     r2 = ctx.number("friction_fit_r_squared")
     if r2 is not None:
-        title += f"; R² {r2:.3f}"
+        title += f" (R² {r2:.3f})"
+    if mass is not None:
+        title += f"\ninertia m·a removed, m = {mass:.3g} kg"
     ax.set_title(title)
-    ax.legend(loc="upper left")
+    legend_below(fig, ncols=1)
     return finish(
         fig,
         f"{prefix}-friction",

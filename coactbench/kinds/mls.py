@@ -618,13 +618,13 @@ def mls_model_output(ctx) -> tuple[slice, np.ndarray] | None:
 
 
 def _record_figure(ctx, prefix: str):
-    from ..report.plotting import C_EST, C_VAL, MAX_LINE_POINTS, finish, new_figure, thin
+    from ..report.plotting import C_EST, C_VAL, MAX_LINE_POINTS, finish, legend_below, new_figure, thin
 
     s = ctx.run.samples
     span = _span(ctx)
     t, u, y = s["t"][span], s["command"][span], s["constraint"][span]
     n_est = _estimation_samples(ctx, t.size)
-    fig = new_figure(4.0)
+    fig = new_figure(4.6)
     ax_y, ax_u = fig.subplots(2, 1, sharex=True)
     for ax, series, name in ((ax_y, y, "output (deg)"), (ax_u, u, "MLS input (deg)")):
         for part, colour, label in (
@@ -638,8 +638,8 @@ def _record_figure(ctx, prefix: str):
                 ax.plot(tt, ss, color=colour, lw=0.9, label=label)
         ax.set_ylabel(name)
         ax.axvline(t[n_est], color="#333333", lw=0.8, ls="--")
-    ax_y.legend(loc="upper right", ncols=2)
-    ax_y.set_title(f"MLS identification record: {n_est} samples for estimation, {t.size - n_est} for validation")
+    legend_below(fig, axes=[ax_y], ncols=2)
+    ax_y.set_title(f"MLS record: {n_est} samples for estimation, {t.size - n_est} for validation")
     ax_u.set_xlabel("time (s)")
     return finish(
         fig,
@@ -651,7 +651,7 @@ def _record_figure(ctx, prefix: str):
 
 def _validation_figure(ctx, prefix: str):
     from ..analysis.sysid import fit_percent
-    from ..report.plotting import C_CMD, C_MODEL, C_OUT, finish, fmt, new_figure, thin
+    from ..report.plotting import C_CMD, C_MODEL, C_OUT, finish, fmt, legend_below, new_figure, thin
 
     simulated = mls_model_output(ctx)
     if simulated is None:
@@ -663,7 +663,7 @@ def _validation_figure(ctx, prefix: str):
     n_est = _estimation_samples(ctx, t.size)
     val = slice(n_est, t.size)
     recomputed = fit_percent(y[val] - y[0], y_model[val] - y[0]) if t.size - n_est > 1 else None
-    fig = new_figure(5.0)
+    fig = new_figure(6.0)
     grid = fig.add_gridspec(3, 1, height_ratios=[3, 2.4, 1.3])
     ax, ax_z = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
     ax_r = fig.add_subplot(grid[2], sharex=ax)
@@ -671,7 +671,6 @@ def _validation_figure(ctx, prefix: str):
     ax.plot(tt, yy, color=C_OUT, lw=1.0, label="measured")
     ax.plot(tt, ym, color=C_MODEL, lw=1.0, ls="--", label="model (simulated from the command)")
     ax.set_ylabel("constraint (deg)")
-    ax.legend(loc="upper right", ncols=2)
     title = f"Validation: fit {fmt(ctx.number('fit_percent'), 4)} %"
     if recomputed is not None:
         title += f" (recomputed here: {recomputed:.4g} %)"
@@ -681,9 +680,10 @@ def _validation_figure(ctx, prefix: str):
     zoom = slice(n_est, max(z_end, n_est + 2))
     ax_z.step(t[zoom], u[zoom], where="post", color=C_CMD, lw=0.8, label="command")
     ax_z.plot(t[zoom], y[zoom], color=C_OUT, lw=1.1, marker=".", ms=2, label="measured")
-    ax_z.plot(t[zoom], y_model[zoom], color=C_MODEL, lw=1.1, ls="--", label="model")
+    ax_z.plot(t[zoom], y_model[zoom], color=C_MODEL, lw=1.1, ls="--", label="model (simulated from the command)")
     ax_z.set_ylabel("zoom (deg)")
-    ax_z.legend(loc="upper right", ncols=3)
+    ax_z.set_title("the first 0.5 s of the validation part (shaded above)")
+    legend_below(fig, axes=[ax_z, ax], ncols=3)
     ax.axvspan(t[zoom.start], t[zoom.stop - 1], color="#9a9a9a", alpha=0.2, lw=0)
     tr, rr = thin(t[val], y[val] - y_model[val])
     ax_r.plot(tr, rr, color="#444444", lw=0.7)
@@ -698,67 +698,118 @@ def _validation_figure(ctx, prefix: str):
     )
 
 
+def held_sample_correction(freq_hz: np.ndarray, sample_period_s: float) -> np.ndarray:
+    """What sampling a held (staircase) input adds to a measured u[k] -> y[k] response, e^(-jωTs/2)·sinc(f·Ts).
+
+    The recorded command is constant over each sample period, so compared with the smooth signal
+    through the same samples it lags by half a sample and is filtered by the hold's sinc. A Welch
+    estimate from the recorded samples therefore shows T(jω) times this factor (to within
+    aliasing), not T(jω): dividing by it puts the measurement on the model's footing (decision
+    0016).
+    """
+    f = np.asarray(freq_hz, dtype=float)
+    return np.exp(-1j * np.pi * f * sample_period_s) * np.sinc(f * sample_period_s)
+
+
 def _bode_figure(ctx, prefix: str):
+    from matplotlib.ticker import ScalarFormatter
+
     from ..lti import frequency_response
-    from ..report.plotting import C_LIMIT, C_MODEL, C_OUT, C_PAPER, finish, new_figure, vline
+    from ..report.plotting import C_LIMIT, C_MODEL, C_OUT, C_PAPER, finish, legend_below, new_figure, vline
 
     model = ctx.value("model")
     fr = ctx.value("frequency_response")
     if not isinstance(model, dict) and not isinstance(fr, dict):
         return None
     fr = fr if isinstance(fr, dict) else {}
-    f_np = np.asarray(fr.get("freq_hz") or [], dtype=float)
-    lo = 0.5 if f_np.size == 0 else max(0.1, float(f_np[f_np > 0].min()) / 2) if np.any(f_np > 0) else 0.5
-    hi = 200.0 if f_np.size == 0 else max(100.0, float(f_np.max()) * 1.2)
+    ts = ctx.sample_period_s
+    command_hz = float(ctx.run.attrs.get("command_hz") or ctx.protocol.get("command_hz") or 0.5 / ts)
+    nyquist = command_hz / 2
+    f_all = np.asarray(fr.get("freq_hz") or [], dtype=float)
+    # commands change at most at command_hz: the axis ends at that rate, and above its Nyquist
+    # frequency the input's only content is the hold's images (shaded)
+    hi = min(command_hz, 0.5 / ts)
+    keep = (f_all > 0) & (f_all <= hi * (1 + 1e-9))
+    f_np = f_all[keep]
+    lo = max(0.1, float(f_np.min()) / 1.5) if f_np.size else 0.5
     grid = np.geomspace(lo, hi, 600)
-    fig = new_figure(5.2)
+    fig = new_figure(6.0)
     ax_m, ax_p, ax_c = fig.subplots(3, 1, sharex=True, height_ratios=[3, 2.2, 1.3])
     paper = frequency_response(PAPER_TF["num"], PAPER_TF["den"], PAPER_TF["delay_s"], grid)
-    ax_m.semilogx(grid, 20 * np.log10(np.abs(paper)), color=C_PAPER, ls=":", lw=1.3, label="paper, Eq. 3")
-    ax_p.semilogx(grid, np.degrees(np.unwrap(np.angle(paper))), color=C_PAPER, ls=":", lw=1.3)
-    if f_np.size:
-        mag = np.asarray(fr.get("magnitude_db") or [], dtype=float)
-        phase = np.asarray(fr.get("phase_deg") or [], dtype=float)
-        coh = np.asarray(fr.get("coherence") or [], dtype=float)
-        if mag.size == f_np.size:
-            ax_m.semilogx(f_np, mag, ls="none", marker="o", ms=3, color=C_OUT, label="measured (Welch H1)")
-        if phase.size == f_np.size:
-            ax_p.semilogx(f_np, phase, ls="none", marker="o", ms=3, color=C_OUT)
-        if coh.size == f_np.size:
-            ax_c.semilogx(f_np, coh, marker="o", ms=2.5, lw=0.8, color=C_OUT)
+    ax_m.semilogx(grid, 20 * np.log10(np.abs(paper)), color=C_PAPER, ls=":", lw=1.4, label="paper, Eq. 3")
+    ax_p.semilogx(grid, np.degrees(np.unwrap(np.angle(paper))), color=C_PAPER, ls=":", lw=1.4)
+    h_model = None
     if isinstance(model, dict) and model.get("num") and model.get("den"):
         h = frequency_response(model["num"], model["den"], float(model.get("delay_s") or 0.0), grid)
-        ax_m.semilogx(grid, 20 * np.log10(np.abs(h)), color=C_MODEL, label="identified model")
+        ax_m.semilogx(grid, 20 * np.log10(np.abs(h)), color=C_MODEL, label="identified model T(jω)")
         ax_p.semilogx(grid, np.degrees(np.unwrap(np.angle(h))), color=C_MODEL)
+        h_model = frequency_response(model["num"], model["den"], float(model.get("delay_s") or 0.0), f_np)
         dc = abs(float(np.polyval(model["num"], 0.0) / np.polyval(model["den"], 0.0)))
         if dc > 0:
             ax_m.axhline(20 * np.log10(dc) - 3.0103, color=C_LIMIT, lw=0.6, ls="--")
+    lag_text = ""
+    if f_np.size:
+        hold = held_sample_correction(f_np, ts)
+        mag = np.asarray(fr.get("magnitude_db") or [], dtype=float)
+        phase = np.asarray(fr.get("phase_deg") or [], dtype=float)
+        coh = np.asarray(fr.get("coherence") or [], dtype=float)
+        label = f"measured (Welch H1), the sampled hold's {ts * 500:.3g} ms removed"
+        if mag.size == f_all.size:
+            ax_m.semilogx(
+                f_np, mag[keep] - 20 * np.log10(np.abs(hold)), ls="none", marker="o", ms=3.5, color=C_OUT, label=label
+            )
+        if phase.size == f_all.size:
+            corrected = phase[keep] - np.degrees(np.angle(hold))
+            ax_p.semilogx(f_np, corrected, ls="none", marker="o", ms=3.5, color=C_OUT)
+            if h_model is not None and coh.size == f_all.size:
+                good = (coh[keep] > 0.9) & (f_np <= nyquist)
+                if np.any(good):
+                    diff = np.angle(np.exp(1j * np.radians(corrected[good])) / h_model[good])
+                    lag_ms = float(np.median(-diff / (2 * np.pi * f_np[good]) * 1000.0))
+                    lag_text = (
+                        f" After that correction the measured phase {'lags' if lag_ms >= 0 else 'leads'} the model "
+                        f"by {abs(lag_ms):.2g} ms (median over the {int(good.sum())} coherent frequencies up to "
+                        f"{nyquist:g} Hz); on the noise-free simulator the estimator alone (the Hann window's "
+                        "leakage between the MLS's lines) leads by about 0.14 ms."
+                    )
+        if coh.size == f_all.size:
+            ax_c.semilogx(f_np, coh[keep], marker="o", ms=3, lw=0.8, color=C_OUT)
     cutoff = ctx.number("cutoff_hz")
     for ax in (ax_m, ax_p, ax_c):
         vline(ax, cutoff, None, color=C_LIMIT, lw=1.0)
+        if nyquist < hi:
+            above = f"above the command Nyquist ({nyquist:g} Hz)" if ax is ax_m else None
+            ax.axvspan(nyquist, hi, color="#9a9a9a", alpha=0.18, lw=0, label=above)
     if cutoff is not None:
         ax_m.annotate(
             f"cut-off {cutoff:.3g} Hz",
             xy=(cutoff, 0.04),
             xycoords=("data", "axes fraction"),
-            xytext=(4, 0),
+            xytext=(-4, 0),
             textcoords="offset points",
+            ha="right",
             color=C_LIMIT,
-            fontsize=8,
+            fontsize=9,
         )
     ax_m.set_ylabel("magnitude (dB)")
     ax_p.set_ylabel("phase (deg)")
     ax_c.set_ylabel("coherence")
     ax_c.set_ylim(0, 1.05)
     ax_c.set_xlabel("frequency (Hz)")
+    ax_c.xaxis.set_major_formatter(ScalarFormatter())
     ax_m.set_xlim(lo, hi)
-    ax_m.legend(loc="lower left")
-    ax_m.set_title("Bode diagram of the identified model over the non-parametric estimate")
+    ax_m.set_title("Bode diagram: the identified model over the non-parametric estimate")
+    legend_below(fig, ncols=2)
     return finish(
         fig,
         f"{prefix}-bode",
         "Fig. 5: the identified T(s) (with its delay) over the measured frequency response; trust the "
-        "measurement where the coherence is near 1. The red line marks the −3 dB cut-off.",
+        "measurement where the coherence is near 1. The red line marks the −3 dB cut-off. The axis ends "
+        f"at the command rate ({command_hz:g} Hz); above the command Nyquist frequency (shaded) the input's "
+        "content is the command hold's images. The measured points are estimated from the recorded "
+        "samples, in which the command is a staircase: that lags the smooth signal through its samples by "
+        f"half a sample ({ts * 500:.3g} ms at {1 / ts:g} Hz) and weighs it by sinc(f·Ts), which has been "
+        "divided out so the points compare with T(jω) (decision 0016)." + lag_text,
     )
 
 

@@ -194,13 +194,13 @@ class Step(Kind):
     def figures(self, ctx, prefix):
         import matplotlib
 
-        from ..report.plotting import C_CMD, C_OUT, RC, finish, new_figure, thin
+        from ..report.plotting import C_CMD, C_OUT, RC, finish, legend_below, new_figure, thin
 
         s = ctx.run.samples
         t, command, constraint = s["t"], s["command"], s["constraint"]
         out = []
         with matplotlib.rc_context(RC):
-            fig = new_figure(2.8)
+            fig = new_figure(2.9)
             ax = fig.add_subplot()
             tt, cc, yy = thin(t, command, constraint)
             ax.step(tt, cc, where="post", color=C_CMD, lw=0.9, label="command")
@@ -208,7 +208,7 @@ class Step(Kind):
             ax.set_xlabel("time (s)")
             ax.set_ylabel("angle (deg)")
             ax.set_title("Steps of growing amplitude: command and response")
-            ax.legend(loc="upper left")
+            legend_below(fig, ncols=2)
             out.append(finish(fig, f"{prefix}-steps", "Fig. 3: the commanded steps and the constraint's response."))
             rows = [r for r in (ctx.value("steps") or []) if isinstance(r, dict) and r.get("t_s") is not None]
             if rows:
@@ -216,81 +216,108 @@ class Step(Kind):
         return out
 
     def _overlay(self, ctx, rows: list[dict], prefix: str):
-        import matplotlib
-
-        from ..report.plotting import C_EST, finish, new_figure
+        from ..report.plotting import C_EST, finish, legend_below, new_figure
 
         s = ctx.run.samples
         ts = ctx.sample_period_s
         settle = [float(r["settling_time_s"]) for r in rows if isinstance(r.get("settling_time_s"), (int, float))]
         horizon = max(0.06, 1.6 * max(settle)) if settle else 0.08
-        starts = sorted(float(r["t_s"]) for r in rows)
-        fig = new_figure(3.4)
+        fig = new_figure(4.6)
         ax = fig.add_subplot()
-        cmap = matplotlib.colormaps["viridis"]
-        ax.axhspan(0.98, 1.02, color=C_EST, alpha=0.12, lw=0, label="±2 % band")
+        ax.axhspan(0.98, 1.02, color=C_EST, alpha=0.14, lw=0, label="±2 % of the settled value")
+        ax.axhline(1.0, color=C_EST, lw=0.7)
         for level in (0.1, 0.9):
-            ax.axhline(level, color="#555555", lw=0.6, ls=":")
-        for k, row in enumerate(rows):
-            t0 = float(row["t_s"])
-            later = [x for x in starts if x > t0 + ts / 2]
-            end = min(t0 + horizon, later[0] if later else t0 + horizon)
-            _draw_one_step(ax, s, row, t0, end, ts, cmap(k / max(len(rows) - 1, 1) * 0.9))
+            ax.axhline(level, color="#555555", lw=0.7, ls=":", label="10 % and 90 % (rise time)")
+        sizes = sorted({abs(float(r.get("amplitude_deg") or 0.0)) for r in rows})
+        settled, right = [], 0.0
+        for row in rows:
+            amplitude = abs(float(row.get("amplitude_deg") or 0.0))
+            colour = _STEP_COLOURS[sizes.index(amplitude) % len(_STEP_COLOURS)]
+            drawn = _draw_one_step(ax, s, row, horizon, ts, colour)
+            if drawn is not None:
+                settled.append(drawn[0])
+                right = max(right, drawn[1])
         self._overlay_medians(ctx, ax)
-        ax.set_xlim(-0.1 * horizon * 1000, horizon * 1000)
+        right = right or horizon * 1000
+        ax.set_xlim(-0.05 * right, right)
         ax.set_xlabel("time from the command change (ms)")
-        ax.set_ylabel("constraint change / command change")
+        ax.set_ylabel("response / its settled value")
         title = "Step responses overlaid (○ delay, □ settled)"
         rise = ctx.number("rise_time_s")
         if rise is not None:
-            title += f"; median rise time (10–90 %) {rise * 1000:.3g} ms"
+            title += f"; median rise {rise * 1000:.3g} ms"
         ax.set_title(title)
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        legend_below(fig, ncols=4)
+        stated = (
+            f" The settled values are {min(settled):.3g}–{max(settled):.3g} of the command change "
+            f"(median {float(np.median(settled)):.3g}); the steady-state error is that shortfall."
+            if settled
+            else ""
+        )
         return finish(
             fig,
             f"{prefix}-overlay",
-            "Fig. 3, overlaid: each step normalised by its command change, with its delay (first move of "
-            "one count) and settling time (into ±2 % or ±1 count) marked; dotted grey lines are the "
-            "paper's values.",
+            "Fig. 3, overlaid: each step's change divided by its own settled change (the mean of the last "
+            "20 % of its hold), so 1 is where each step settled and 0.1 and 0.9 are the rise time's "
+            "thresholds. Colour is the step's size, solid lines go up and dashed lines down; the delay "
+            "(first move of one count) and the settling time (into ±2 % or ±1 count, whichever is "
+            "larger; the count makes the band wider for the small steps) are marked; dotted grey lines "
+            "are the paper's values." + stated,
         )
 
     def _overlay_medians(self, ctx, ax) -> None:
-        from ..report.plotting import C_EST, C_MODEL, C_OUT, C_PAPER, fmt, vline
+        from ..report.plotting import C_PAPER, fmt, vline
 
-        for key, what, colour in (
-            ("delay_s", "median delay", C_OUT),
-            ("time_to_final_s", "median target reached", C_EST),
-            ("settling_time_s", "median settling", C_MODEL),
+        for key, what, style in (
+            ("delay_s", "median delay", "-."),
+            ("time_to_final_s", "median target reached", "--"),
+            ("settling_time_s", "median settling", (0, (6, 2, 1, 2, 1, 2))),
         ):
             value = ctx.number(key)
             ms = None if value is None else value * 1000
-            vline(ax, ms, f"{what} {fmt(ms if value else None, 3)} ms", color=colour, ls="--", lw=0.9)
+            vline(ax, ms, f"{what} {fmt(ms if value else None, 3)} ms", color="#111111", ls=style, lw=1.0)
         for key, label in (("delay_s", "paper: delay 7 ms"), ("settling_time_s", "paper: target ≈ 18 ms")):
             spec = self.result_spec(key)
             if spec is not None and spec.paper is not None:
-                ax.axvline(spec.paper.value * 1000, color=C_PAPER, ls=":", lw=1.1, label=label)
+                ax.axvline(spec.paper.value * 1000, color=C_PAPER, ls=":", lw=1.2, label=label)
 
 
-def _draw_one_step(ax, s, row: dict, t0: float, end: float, ts: float, colour) -> None:
-    """One step's response over its command change, with its delay and settling marked."""
+# one colour per step size (up to 8 sizes), told apart by hue and lightness
+_STEP_COLOURS = ("#1f5fa8", "#e08214", "#2a9d3c", "#8e44ad", "#c8302c", "#17becf", "#8c564b", "#555555")
+
+
+def _draw_one_step(ax, s, row: dict, horizon: float, ts: float, colour) -> tuple[float, float] | None:
+    """One step's response divided by its settled change, its delay and settling marked: the settled
+    change as a fraction of the command change and the last time drawn (ms), or None."""
     t, command, constraint = s["t"], s["command"], s["constraint"]
+    t0 = float(row["t_s"])
     i0 = int(np.searchsorted(t, t0 - ts / 2))
-    i1 = int(np.searchsorted(t, end))
-    if i0 <= 0 or i1 - i0 < 3:
-        return
+    if i0 <= 0 or i0 >= t.size - 3:
+        return None
     before = float(command[i0 - 1])
-    change = float(command[min(i0 + 1, t.size - 1)]) - before
+    change = float(command[i0]) - before
     if change == 0:
-        return
-    base = float(constraint[i0 - 1])
+        return None
+    later = np.nonzero(command[i0:] != command[i0])[0]
+    hold_end = i0 + int(later[0]) if later.size else t.size
+    i1 = min(hold_end, int(np.searchsorted(t, t0 + horizon)))
+    if i1 - i0 < 3:
+        return None
+    base = float(np.median(constraint[max(0, i0 - 10) : i0]))
+    n_final = max(1, int(math.ceil(0.2 * (hold_end - i0))))
+    settled = float(np.mean(constraint[hold_end - n_final : hold_end])) - base
+    if settled * change <= 0:
+        return None
     x_ms = (t[i0 - 1 : i1] - t0) * 1000.0
-    y = (constraint[i0 - 1 : i1] - base) / change
-    ax.plot(x_ms, y, color=colour, lw=1.0, label=f"{row.get('amplitude_deg', change):+g}°")
+    y = (constraint[i0 - 1 : i1] - base) / settled
+    label = f"{row.get('amplitude_deg', change):+g}°".replace("-", "−")
+    ax.plot(x_ms, y, color=colour, lw=1.0, ls="-" if change > 0 else "--", label=label)
     for key, marker in (("delay_s", "o"), ("settling_time_s", "s")):
         value = row.get(key)
         if isinstance(value, (int, float)) and math.isfinite(value):
             yv = float(np.interp(value * 1000.0, x_ms, y))
-            ax.plot([value * 1000.0], [yv], marker=marker, ms=4.5, mfc="none", color=colour, lw=0)
+            ax.plot([value * 1000.0], [yv], marker=marker, ms=5, mfc="none", color=colour, lw=0)
+    return settled / change, float(x_ms[-1])
 
 
 KIND = register(Step())

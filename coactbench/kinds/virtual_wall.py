@@ -388,12 +388,23 @@ class _WallView:
 
 
 def _time_figure(ctx, v: _WallView, prefix: str, kind: VirtualWall):
-    from ..report.plotting import C_FORCE, C_LIMIT, C_MODEL, C_OUT, C_PAPER, finish, new_figure, thin, vline
+    from ..report.plotting import (
+        C_FORCE,
+        C_LIMIT,
+        C_MODEL,
+        C_OUT,
+        C_PAPER,
+        finish,
+        legend_below,
+        new_figure,
+        thin,
+        vline,
+    )
 
     t = ctx.run.samples["t"]
     t_from = max(float(t[0]), (v.t_contact if v.t_contact is not None else float(t[0])) - 1.5)
     i0 = int(np.searchsorted(t, t_from))
-    fig = new_figure(4.2)
+    fig = new_figure(5.0)
     ax_p, ax_f = fig.subplots(2, 1, sharex=True)
     tt, pp, ff = thin(t[i0:], v.pen[i0:], v.force[i0:])
     ax_p.plot(tt, pp, color=C_OUT, lw=1.0, label="penetration")
@@ -417,8 +428,7 @@ def _time_figure(ctx, v: _WallView, prefix: str, kind: VirtualWall):
         ax_f.axvspan(v.t_contact, v.t_slip if v.t_slip is not None else float(t[-1]), color="#9a9a9a", alpha=0.18, lw=0)
     ax_f.set_ylabel("force (N)")
     ax_f.set_xlabel("time (s)")
-    for ax in (ax_p, ax_f):
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    legend_below(fig, ncols=3)
     return finish(
         fig,
         f"{prefix}-time",
@@ -428,10 +438,10 @@ def _time_figure(ctx, v: _WallView, prefix: str, kind: VirtualWall):
 
 
 def _stiffness_figure(ctx, v: _WallView, prefix: str, kind: VirtualWall):
-    from ..report.plotting import C_EST, C_FORCE, C_MODEL, C_PAPER, even_pick, finish, new_figure
+    from ..report.plotting import C_EST, C_FORCE, C_MODEL, C_PAPER, even_pick, finish, legend_below, new_figure
 
     t = ctx.run.samples["t"]
-    fig = new_figure(3.6)
+    fig = new_figure(4.6)
     ax = fig.add_subplot()
     j0 = int(np.searchsorted(t, v.t_contact)) if v.t_contact is not None else 0
     j1 = int(np.searchsorted(t, v.t_slip)) + 1 if v.t_slip is not None else t.size
@@ -473,7 +483,7 @@ def _stiffness_figure(ctx, v: _WallView, prefix: str, kind: VirtualWall):
     ax.set_xlabel("penetration (mm)")
     ax.set_ylabel("force (N)")
     ax.set_title("Force against penetration: the wall's stiffness")
-    ax.legend(loc="lower right")
+    legend_below(fig, ncols=1)
     return finish(
         fig,
         f"{prefix}-stiffness",

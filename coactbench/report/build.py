@@ -12,6 +12,7 @@ so the same inputs give the same page byte for byte apart from that one line.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -99,10 +100,13 @@ def analyzed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
 # ----------------------------------------------------------------------------- formatting
 
 
-def limit_text(limit: dict[str, Any] | None) -> str:
+def limit_text(limit: dict[str, Any] | None, scale: float = 1.0) -> str:
     if not isinstance(limit, dict):
         return ""
-    lo, hi, band = limit.get("min"), limit.get("max"), limit.get("marginal")
+    lo, hi, band = (
+        None if v is None else (v * scale if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+        for v in (limit.get("min"), limit.get("max"), limit.get("marginal"))
+    )
     if lo is not None and hi is not None:
         text = f"{fmt_number(lo)} … {fmt_number(hi)}"
     elif lo is not None:
@@ -137,10 +141,36 @@ class ResultRow:
     limit: str
     outcome: str  # "" when no limit
     why: str
+    statistic: str  # what a verdict judged (e.g. each step a median summarises)
     paper: str
     paper_where: str
     paper_note: str
     structured: bool
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _scaled(value: Any, scale: float) -> Any:
+    return float(value) * scale if _is_number(value) else value
+
+
+def display_unit(name: str, unit: str, value: Any) -> tuple[str, float]:
+    """The unit a result is shown in and the factor from its own: durations under a second (a delay,
+    a rise or settling time, a smoothing window) in ms, as the paper gives them; instants (`*_t_s`,
+    `*_start_s`) and longer times stay in s."""
+    if unit == "s" and _is_number(value) and abs(value) < 1.0 and not name.endswith(("_t_s", "start_s")):
+        return "ms", 1000.0
+    return unit, 1.0
+
+
+def _with_unit(limit: str, unit: str) -> str:
+    """A limit's text with the result's unit after its bounds (before a marginal band's note)."""
+    if not limit or not unit or unit == "count":
+        return limit
+    bounds, sep, band = limit.partition(" (marginal")
+    return f"{bounds} {unit}{sep}{band}"
 
 
 def result_rows(kind: str, results: dict[str, Any], verdicts: dict[str, Any]) -> list[ResultRow]:
@@ -150,10 +180,11 @@ def result_rows(kind: str, results: dict[str, Any], verdicts: dict[str, Any]) ->
         entry: dict[str, Any] = results[name] if isinstance(results.get(name), dict) else {}
         value = entry.get("value")
         structured = isinstance(value, (list, dict))
+        unit, scale = display_unit(name, str(entry.get("unit", "")), value)
         ci = entry.get("ci95")
         ci_text = (
-            f"{fmt_number(ci[0])} … {fmt_number(ci[1])}"
-            if isinstance(ci, (list, tuple)) and len(ci) == 2 and None not in ci
+            f"{fmt_number(ci[0] * scale)} … {fmt_number(ci[1] * scale)}"
+            if isinstance(ci, (list, tuple)) and len(ci) == 2 and all(_is_number(c) for c in ci)
             else ""
         )
         verdict: dict[str, Any] = verdicts[name] if isinstance(verdicts.get(name), dict) else {}
@@ -163,12 +194,13 @@ def result_rows(kind: str, results: dict[str, Any], verdicts: dict[str, Any]) ->
         rows.append(
             ResultRow(
                 name=name,
-                value=_structured_text(name, value) if structured else fmt_number(value),
-                unit=str(entry.get("unit", "")),
+                value=_structured_text(name, value) if structured else fmt_number(_scaled(value, scale)),
+                unit=unit,
                 ci95=ci_text,
-                limit=limit_text(verdict.get("limit")),
+                limit=_with_unit(limit_text(verdict.get("limit"), scale), unit),
                 outcome=outcome if outcome in OUTCOMES else ("" if not outcome else outcome),
                 why=str(verdict.get("why", "")),
+                statistic=str(verdict.get("statistic", "")) if verdict else "",
                 paper=paper_text,
                 paper_where=where,
                 paper_note=note,
@@ -210,6 +242,176 @@ def _safe_yaml(text: str) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
+# ----------------------------------------------------------------------------- device, rig, references
+
+# the run file's `device` root attribute: what recorded the samples
+DEVICES = {
+    "sim": ("simulated", "sim", "the simulator (devices/sim): its results describe the simulated rig, not hardware"),
+    "serial": ("real rig", "real", "the rig's hardware over its serial links"),
+    "import": ("imported log", "import", "a CSV or MATLAB log recorded elsewhere, imported (decision 0007)"),
+}
+
+
+def device_info(device: Any) -> dict[str, str]:
+    """How a run's device is shown: label, css class, what it means."""
+    text = _text(device)
+    label, css, meaning = DEVICES.get(text, (text or "unknown", "unknown", "the run file does not say"))
+    return {"code": text or "?", "label": label, "css": css, "meaning": meaning}
+
+
+# The reference paper, as far as its text available to the project gives it (docs/architecture.md):
+# no authors, venue, year or DOI; and its reference [7], which it builds on.
+REFERENCES = (
+    {
+        "key": "1",
+        "text": "Improvement in Stiffness Performance of Force Feedback Devices with Ultrasonic Motors.",
+        "note": "The authors, venue, year and DOI are not given in the paper's text available to this "
+        "project, so they are not cited here. Its authors describe [2] as their own previous work. "
+        "Sections, equations, figures and values in this report (III.A, Eq. 3, Fig. 5 ...) are this "
+        "paper's.",
+    },
+    {
+        "key": "2",
+        "text": "J. Song, Y. Zhang, H. Zhang and D. Wang, “Co-actuation: achieve high stiffness and low inertia "
+        "in force feedback device”, in Proceedings of EuroHaptics, London, UK, 2016, pp. 229–239.",
+        "note": "Reference [7] of [1], as [1] cites it; [1] gives no DOI for it.",
+    },
+)
+
+
+def _fmt_tf(tf: Any) -> str:
+    if not isinstance(tf, dict) or not tf.get("num") or not tf.get("den"):
+        return ""
+    try:
+        return model_text({"num": tf["num"], "den": tf["den"], "delay_s": tf.get("delay_s") or 0.0})
+    except (TypeError, ValueError):
+        return ""
+
+
+def _num(value: Any, unit: str = "") -> str:
+    if value is None or value == "":
+        return "—"
+    text = fmt_number(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else _text(value)
+    return f"{text} {unit}".strip()
+
+
+def rig_rows(rig: dict[str, Any], device: str) -> list[tuple[str, str]]:
+    """The rig's parameters as the run recorded them (/rig), as (what, value) rows."""
+    g = rig.get("geometry") or {}
+    usm = rig.get("usm") or {}
+    enc = rig.get("link_encoder") or {}
+    fs = rig.get("force_sensor") or {}
+    inertia = rig.get("inertia") or {}
+    safety = rig.get("safety") or {}
+    rows = [
+        ("rig", _text(rig.get("rig_id")) + (f": {_text(rig.get('description'))}" if rig.get("description") else "")),
+        (
+            "geometry",
+            f"link radius {_num(g.get('link_radius_m'), 'm')}, max clearance ±{_num(g.get('max_clearance_deg'), '°')}, "
+            f"link range ±{_num(g.get('link_range_deg'), '°')}",
+        ),
+        (
+            "USM",
+            f"{_text(usm.get('model')) or '—'}: rated {_num(usm.get('rated_torque_n_m'), 'N·m')}, holding "
+            f"{_num(usm.get('holding_torque_n_m'), 'N·m')}, {_num(usm.get('rated_speed_rpm'), 'rpm')}; commands up "
+            f"to {_num(usm.get('command_hz_max'), 'Hz')}; encoder {_num(usm.get('encoder_resolution_deg'), '°')}",
+        ),
+        ("USM model T(s)", _fmt_tf(usm.get("transfer_function")) or "—"),
+        ("link encoder", f"{_num(enc.get('resolution_deg'), '°')} per count"),
+        (
+            "force sensor",
+            f"{_text(fs.get('model')) or '—'}: range {_num(fs.get('range_n'), 'N')}, axis {_text(fs.get('axis')) or '—'}, "
+            f"accuracy {_num(fs.get('accuracy_n'), 'N')} + {_num(fs.get('accuracy_percent_reading'), '%')} of the "
+            f"reading, noise {_num(fs.get('noise_n'), 'N')} sd",
+        ),
+        (
+            "inertia (Table I)",
+            f"link {_num(inertia.get('link_kg_mm2'), 'kg·mm²')}, motor {_num(inertia.get('motor_kg_mm2'), 'kg·mm²')}, "
+            f"gear {_num(inertia.get('gear_kg_mm2'), 'kg·mm²')}, ratio {_num(inertia.get('gear_ratio'))}",
+        ),
+        (
+            "safety limits",
+            f"|F| ≤ {_num(safety.get('max_force_n'), 'N')}, speed ≤ {_num(safety.get('max_speed_deg_s'), '°/s')}, "
+            f"angle ≤ ±{_num(safety.get('angle_range_deg'), '°')}, following error ≤ "
+            f"{_num(safety.get('max_following_error_deg'), '°')}",
+        ),
+    ]
+    connection = rig.get("connection") or {}
+    if device == "serial" and isinstance(connection, dict):
+        links = [
+            f"{name} {_text((c or {}).get('port'))} at {_num((c or {}).get('baud'))} baud ({_text((c or {}).get('protocol'))})"
+            for name, c in connection.items()
+            if isinstance(c, dict)
+        ]
+        rows.append(("serial links", "; ".join(links) or "—"))
+    sim = rig.get("sim") or {}
+    if device == "sim" and isinstance(sim, dict):
+        usm_physics = sim.get("usm")
+        variation = sim.get("variation")
+        rows.append(
+            (
+                "simulated plant",
+                (_fmt_tf(sim.get("plant")) or "—")
+                + ("; linear USM" if usm_physics in (None, "linear") else "; nonlinear USM (decision 0010)")
+                + (
+                    "; no run-to-run scatter"
+                    if variation in (None, "none")
+                    else "; run-to-run scatter drawn from the seed"
+                )
+                + f"; physics at {_num(sim.get('physics_hz'), 'Hz')}",
+            )
+        )
+    return rows
+
+
+def calibration_rows(rig: dict[str, Any], doc: dict[str, Any], started_utc: str) -> list[tuple[str, str, str]]:
+    """The rig's calibration state at the run, as (what, text, css class: ok, warn or '') rows."""
+    rows: list[tuple[str, str, str]] = []
+    cal = rig.get("calibration") or {}
+    date, by = cal.get("date"), cal.get("by")
+    rows.append(
+        (
+            "rig calibration",
+            (f"{_text(date)}" + (f" by {_text(by)}" if by else "")) if date else "never recorded in the rig file",
+            "ok" if date else "warn",
+        )
+    )
+    tf = (rig.get("usm") or {}).get("transfer_function") or {}
+    prov = tf.get("provenance") if isinstance(tf, dict) else None
+    used: dict[str, Any] = doc["rig_model"] if isinstance(doc.get("rig_model"), dict) else {}
+    if isinstance(prov, dict):
+        text = f"{_text(prov.get('source'))}" + (f", {_text(prov.get('date'))}" if prov.get("date") else "")
+        if prov.get("runs"):
+            text += f", from {len(prov['runs'])} runs"
+        rows.append(("model T(s) from", text, "ok"))
+    else:
+        rows.append(
+            (
+                "model T(s) from",
+                _text(used.get("source")) or "the rig file (no calibration recorded for it)",
+                "warn",
+            )
+        )
+    tare = cal.get("force_tare_n")
+    if isinstance(tare, (list, tuple)):
+        rows.append(("force zero recorded", " / ".join(f"{fmt_number(v)}" for v in tare) + " N (x / y / z)", ""))
+    day = started_utc[:10]
+    for name, inst in (rig.get("instruments") or {}).items():
+        if not isinstance(inst, dict):
+            continue
+        due = inst.get("calibration_due")
+        what = f"serial {_text(inst.get('serial')) or '—'}, certificate {_text(inst.get('certificate')) or '—'}"
+        if not due:
+            rows.append((name.replace("_", " "), f"{what}; no calibration due date recorded", "warn"))
+        elif day and _text(due) < day:
+            rows.append(
+                (name.replace("_", " "), f"{what}; calibration was due {_text(due)}: overdue at the run", "bad")
+            )
+        else:
+            rows.append((name.replace("_", " "), f"{what}; calibration due {_text(due)}", "ok"))
+    return rows
+
+
 def run_context(index: int, item: ReportRun) -> dict[str, Any]:
     run, doc = item.run, item.analysis
     a = run.attrs
@@ -240,6 +442,10 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
         "tables": structured_tables(kind, results),
         "figures": [{"id": f.figure_id, "caption": f.caption, "svg": Markup(f.svg)} for f in figures],
         "provenance": provenance(item, kind, rig, protocol),
+        "device": device_info(a.get("device")),
+        "rig_id": _text(a.get("rig_id") or rig.get("rig_id")),
+        "rig_rows": rig_rows(rig, _text(a.get("device"))),
+        "calibration_rows": calibration_rows(rig, doc, _text(a.get("started_utc"))),
         "devices": _devices(rig),
         "warnings": [str(w) for w in doc.get("warnings") or []],
         "notes": [str(n) for n in doc.get("notes") or []],
@@ -330,6 +536,8 @@ def render_report(runs: list[ReportRun], *, created_utc: str | None = None) -> s
         software_version=__version__,
         any_fail=any(c["outcome"] == "fail" for c in contexts),
         any_incomplete=any(not c["status_ok"] for c in contexts),
+        simulated=sum(1 for c in contexts if c["device"]["css"] == "sim"),
+        references=REFERENCES,
     )
 
 

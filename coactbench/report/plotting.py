@@ -29,19 +29,25 @@ from ..storage import RunData
 
 MAX_LINE_POINTS = 4000
 MAX_SCATTER_POINTS = 2500
-WIDTH_IN = 9.0
+# Figures are drawn 7 in (504 pt) wide with no text under MIN_TEXT_PT. The page shows an SVG
+# at most 1.5x its natural size and at least 480 px wide (scrolling in its own box below
+# that), so the smallest text is 9-13.5 px at 1280 px and never under 8.6 px on a phone.
+WIDTH_IN = 7.0
+MIN_TEXT_PT = 9.0
 
 # matplotlib types rc keys as a Literal of every rc name, which a dict of some of them is not
 RC: dict[Any, Any] = {
     "svg.hashsalt": "coactbench",
     "svg.fonttype": "none",
-    "font.size": 9.0,
+    "font.size": 10.0,
     "font.family": "sans-serif",
-    "axes.titlesize": 9.5,
-    "axes.labelsize": 9.0,
-    "legend.fontsize": 8.0,
-    "xtick.labelsize": 8.0,
-    "ytick.labelsize": 8.0,
+    "axes.titlesize": 10.0,
+    "axes.labelsize": 10.0,
+    "legend.fontsize": MIN_TEXT_PT,
+    "xtick.labelsize": MIN_TEXT_PT,
+    "ytick.labelsize": MIN_TEXT_PT,
+    "legend.handlelength": 1.8,
+    "legend.columnspacing": 1.2,
     "axes.grid": True,
     "grid.alpha": 0.35,
     "grid.linewidth": 0.6,
@@ -193,6 +199,25 @@ def to_svg(fig: Figure, figure_id: str) -> str:
 
 def finish(fig: Figure, figure_id: str, caption: str) -> FigureSvg:
     return FigureSvg(figure_id, caption, to_svg(fig, figure_id))
+
+
+def legend_below(fig: Figure, axes: Any = None, ncols: int | None = None, **kw: Any) -> None:
+    """One legend for the figure, below its axes where it can hide no data; each label once.
+
+    axes: the axes whose labelled artists go in (default all, in order); ncols: columns
+    (default as many as fit in a 7 in figure with the labels' lengths).
+    """
+    labelled: dict[str, Any] = {}
+    for ax in fig.axes if axes is None else axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label and not label.startswith("_"):
+                labelled.setdefault(label, handle)
+    if not labelled:
+        return
+    if ncols is None:
+        longest = max(len(label) for label in labelled)
+        ncols = max(1, min(len(labelled), 4, int(78 // (longest + 6))))
+    fig.legend(list(labelled.values()), list(labelled), loc="outside lower center", ncols=ncols, **kw)
 
 
 def vline(ax, x: float | None, label: str | None = None, **kw) -> None:

@@ -14,6 +14,72 @@ pytestmark = pytest.mark.skipif(
 # figures per kind the report must draw (Fig. 3-9; the mls run adds its residual tests, decision 0011)
 FIGURES = {"run1": 2, "run2": 4, "run3": 2, "run4": 2, "run5": 2}
 
+# What a reader at this width sees: the page's scroll width, and per figure the smallest text as
+# rendered, its font size (getComputedStyle) times the SVG's scale on the screen (getScreenCTM, so a
+# rotated label counts at its own size), for every <text> that has a box (getBoundingClientRect)
+LAYOUT = """
+(() => {
+  const figures = Array.from(document.querySelectorAll('figure.plot')).map(f => {
+    const sizes = Array.from(f.querySelectorAll('svg text')).filter(t => {
+      const r = t.getBoundingClientRect(); return r.width > 0 && r.height > 0;
+    }).map(t => {
+      const m = t.getScreenCTM();
+      return parseFloat(getComputedStyle(t).fontSize) * Math.hypot(m.a, m.b);
+    });
+    const box = f.getBoundingClientRect();
+    return {id: f.id, texts: sizes.length, smallest: Math.min(...sizes), right: box.right};
+  });
+  const verdicts = Array.from(document.querySelectorAll('table.summary .outcome, table.overview .outcome'))
+    .map(e => e.getBoundingClientRect().right);
+  return {
+    scroll_width: document.scrollingElement.scrollWidth,
+    viewport: window.innerWidth,
+    body_right: document.body.getBoundingClientRect().right,
+    figures: figures,
+    verdict_right: Math.max(...verdicts),
+    verdicts: verdicts.length,
+  };
+})()
+"""
+
+
+def _layout(page, tmp_path, width: int) -> dict:
+    seen = inspect_page(page, tmp_path / f"report-{width}.png", width=width, evaluate=LAYOUT)
+    assert seen["exceptions"] == []
+    assert [c for c in seen["console"] if c["level"] in ("error", "warning", "assert")] == []
+    assert [e for e in seen["log"] if e["level"] in ("error", "warning")] == []
+    assert seen["requests"] == []
+    return seen["value"]
+
+
+@pytest.mark.parametrize("width", [1280, 400, 360])
+def test_the_page_never_scrolls_sideways_and_the_verdicts_are_on_screen(five_run_report, tmp_path, width):
+    layout = _layout(five_run_report["path"], tmp_path, width)
+    assert layout["viewport"] == width
+    assert layout["scroll_width"] <= width, layout["scroll_width"]
+    # the summary reflows on a phone: every verdict is on screen, none is scrolled off to the right
+    assert layout["verdicts"] > 5 and layout["verdict_right"] <= width, layout["verdict_right"]
+    for f in layout["figures"]:
+        assert f["right"] <= width, f  # a figure wider than the screen scrolls inside its own box
+    print(f"\n{width} px: scrollWidth {layout['scroll_width']}")
+
+
+def test_every_figures_smallest_text_is_at_least_9_px_at_1280_and_legible_at_400(five_run_report, tmp_path):
+    wide = _layout(five_run_report["path"], tmp_path, 1280)
+    narrow = _layout(five_run_report["path"], tmp_path, 400)
+    assert len(wide["figures"]) == sum(FIGURES.values()) == len(narrow["figures"])
+    for f in wide["figures"]:
+        assert f["texts"] > 5 and f["smallest"] >= 9.0, f
+        assert f["smallest"] <= 14.0, f  # and not blown up on a wide screen
+    for f in narrow["figures"]:
+        assert f["smallest"] >= 8.5, f  # a figure is never squeezed below 480 px: it scrolls in its box instead
+    print(
+        "\nsmallest figure text: 1280 px "
+        + ", ".join(f"{f['id']} {f['smallest']:.2f}" for f in wide["figures"])
+        + "; 400 px "
+        + ", ".join(f"{f['id']} {f['smallest']:.2f}" for f in narrow["figures"])
+    )
+
 
 def test_the_harness_sees_console_errors_and_requests(tmp_path):
     """A check of the check: a page with an error, a failing script and a network request is caught."""
@@ -41,6 +107,7 @@ def test_five_run_report_renders_every_figure_without_errors(five_run_report, tm
     assert per_run == FIGURES, figures
     for f in figures:
         assert f["has_svg"] and f["width"] > 300 and f["height"] > 100, f
+        assert f["width"] <= 756.5, f  # at most 1.5x the figure's 504 pt: text no larger than 13.5 px
     assert seen["exceptions"] == []
     assert [c for c in seen["console"] if c["level"] in ("error", "warning", "assert")] == []
     assert [e for e in seen["log"] if e["level"] in ("error", "warning")] == []

@@ -60,7 +60,7 @@ def test_result_rows_put_limits_verdicts_and_the_paper_beside_each_result():
         "81.9",
         "%",
         "80.1 … 83",
-        "≥ 80 (marginal within 2)",
+        "≥ 80 % (marginal within 2)",
         "marginal",
     )
     assert fit.paper == "81.94 %" and "Eq. 3" in fit.paper_where
