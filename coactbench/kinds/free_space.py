@@ -263,7 +263,7 @@ class RandomMotionHand(Hand):
 
 
 def _force_figure(ctx, prefix: str, kind: FreeSpace):
-    from ..report.plotting import C_FORCE, C_MODEL, C_OUT, C_PAPER, finish, legend_below, new_figure, thin
+    from ..report.plotting import C_MODEL, C_OUT, C_PAPER, finish, legend_below, new_figure, thin
 
     s = ctx.run.samples
     t = s["t"]
@@ -272,11 +272,11 @@ def _force_figure(ctx, prefix: str, kind: FreeSpace):
     fig = new_figure(4.4)
     ax_l, ax_f = fig.subplots(2, 1, sharex=True, height_ratios=[1.2, 2])
     tt, ll, cc = thin(t, s["link"], s["constraint"])
-    ax_l.plot(tt, ll, color=C_OUT, lw=0.9, label="link")
-    ax_l.plot(tt, cc, color=C_MODEL, lw=0.8, ls="--", label="constraint")
+    ax_l.plot(tt, ll, color=C_OUT, lw=0.9, label="link (top)")
+    ax_l.plot(tt, cc, color=C_MODEL, lw=0.8, ls="--", label="constraint (top)")
     ax_l.set_ylabel("angle (deg)")
     tt, ff = thin(t, force)
-    ax_f.plot(tt, ff, color=C_FORCE, lw=0.7, label="back-driving force")
+    ax_f.plot(tt, ff, color="#0b6e69", lw=0.7, label="back-driving force (bottom)")
     if f_max is not None:
         ax_f.axhline(f_max, color=C_MODEL, lw=0.9, ls="--", label=f"max |F| {f_max:.3g} N")
         ax_f.axhline(-f_max, color=C_MODEL, lw=0.9, ls="--")

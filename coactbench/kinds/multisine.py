@@ -480,14 +480,16 @@ def _tables(results: dict[str, Any]):
 
 
 def _bla_figure(ctx, figure_id: str, bla: dict[str, Any], lines: dict[str, Any]):
+    from matplotlib.ticker import ScalarFormatter
+
     from ..lti import frequency_response
-    from ..report.plotting import C_MODEL, C_OUT, C_PAPER, finish, new_figure
+    from ..report.plotting import C_MODEL, C_OUT, C_PAPER, finish, legend_below, new_figure
 
     def arr(d: dict[str, Any], key: str) -> np.ndarray:
         return np.asarray([np.nan if v is None else v for v in d.get(key) or []], dtype=float)
 
     f = arr(bla, "freq_hz")
-    fig = new_figure(5.6)
+    fig = new_figure(6.6)
     ax_m, ax_p, ax_o = fig.subplots(3, 1, sharex=True, height_ratios=[3, 1.6, 2.6])
     ax_m.semilogx(f, arr(bla, "magnitude_db"), "o-", ms=3, color=C_OUT, label="|G_BLA|")
     ax_m.semilogx(f, arr(bla, "total_std_db"), "s", ms=3, color=C_MODEL, label="total std of the BLA (noise + NL)")
@@ -515,8 +517,8 @@ def _bla_figure(ctx, figure_id: str, bla: dict[str, Any], lines: dict[str, Any])
     ax_p.set_ylabel("phase (deg)")
     ax_o.set_ylabel("output line (dB re 1°)")
     ax_o.set_xlabel("frequency (Hz)")
-    ax_m.legend(loc="center left", ncols=2)
-    ax_o.legend(loc="center left", ncols=4)
+    ax_o.xaxis.set_major_formatter(ScalarFormatter())
+    legend_below(fig, ncols=2)
     amplitude = bla.get("amplitude_deg")
     ax_m.set_title(f"Best linear approximation at ±{amplitude:g}° (peak)" if amplitude else "Best linear approximation")
     return finish(

@@ -98,3 +98,29 @@ def test_svg_is_inline_ready_and_its_ids_are_the_figures_own():
     assert ids and all(i.startswith("figX-") for i in ids)
     for ref in re.findall(r"url\(#([^)]+)\)|href=\"#([^\"]+)\"", svg):
         assert (ref[0] or ref[1]) in ids
+
+
+def test_device_badges_and_calibration_state():
+    from coactbench.report.build import calibration_rows, device_info, display_unit
+
+    assert device_info("sim")["label"] == "simulated" and device_info("serial")["label"] == "real rig"
+    assert device_info("import")["css"] == "import" and device_info(None)["label"] == "unknown"
+    rig = {
+        "calibration": {"date": "2026-01-10", "by": "A. Tech", "force_tare_n": [0.01, 0.0, -0.02]},
+        "usm": {"transfer_function": {"num": [1], "den": [1, 1], "provenance": {"source": "calibration X"}}},
+        "instruments": {
+            "force_sensor": {"serial": "S1", "certificate": "C1", "calibration_due": "2026-06-01"},
+            "usm_board": {"serial": "B1", "calibration_due": "2027-01-01"},
+            "link_encoder": {"serial": None},
+        },
+    }
+    rows = {label: (text, state) for label, text, state in calibration_rows(rig, {}, "2026-07-01T10:00:00Z")}
+    assert rows["rig calibration"] == ("2026-01-10 by A. Tech", "ok")
+    assert rows["model T(s) from"] == ("calibration X", "ok")
+    assert rows["force sensor"][1] == "bad" and "overdue at the run" in rows["force sensor"][0]
+    assert rows["usm board"] == ("serial B1, certificate —; calibration due 2027-01-01", "ok")
+    assert rows["link encoder"][1] == "warn"
+    assert display_unit("delay_s", "s", 0.007) == ("ms", 1000.0)
+    assert display_unit("first_contact_t_s", "s", 0.5) == ("s", 1.0)
+    assert display_unit("excitation_start_s", "s", 0.2) == ("s", 1.0)
+    assert display_unit("hold_s", "s", 4.0) == ("s", 1.0)
