@@ -6,13 +6,23 @@ fields named `struct.field`. The canonical column names are `t` (s), `command`, 
 as `coactbench export` writes it; else the kind's); `SRC=DST` mappings rename columns first. Columns a kind does
 not need may be absent (they are recorded as 0 and the run's events say so). Everything is
 checked before the run file is created, so a bad file leaves nothing behind.
+
+A CSV is streamed, never held whole (issue 12, class 9: a 2-million-row file took 16 times its
+size in memory): a first pass reads it a block at a time, checks every cell, and keeps only the
+time column (for the spacing checks) and the file's hash; a second pass reads it again and writes
+it through the RunWriter CHUNK_ROWS rows at a time. A file that changed between the passes is
+refused. A write that fails (a full disk) is one `error:` line (exit 1), and the partial run file
+is removed.
 """
 
 from __future__ import annotations
 
+import bisect
+import codecs
 import csv
 import hashlib
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +30,10 @@ import numpy as np
 import yaml
 
 from . import kinds
-from .errors import InputError, Interrupted
+from .errors import InputError, Interrupted, RecorderFault
 from .protocol import LoadedProtocol, load_protocol, protocol_from_text
 from .rig import Rig
-from .storage import MODE_EXCITATION, MODE_FREE, RunWriter
+from .storage import MODE_EXCITATION, MODE_FREE, RunWriter, os_error_reason
 from .storage.layout import MODE_NAMES
 
 _MODES = ", ".join(f"{value} {name}" for value, name in MODE_NAMES.items())
@@ -34,15 +44,23 @@ OPTIONAL = ("mode",)
 READ = CANONICAL + OPTIONAL
 UNITS = {"t": "s", "command": "deg", "constraint": "deg", "link": "deg", "force_x": "N", "force_y": "N", "force_z": "N"}
 MIN_ROWS = 20
+# rows parsed, checked and written at a time (also the run file's chunk): memory is bounded by this
+CHUNK_ROWS = 16384
+READ_BLOCK_BYTES = 1 << 20  # the CSV's bytes are read this many at a time
 
 
 @dataclass(frozen=True)
 class ImportedData:
-    columns: dict[str, np.ndarray]
+    """A checked data file: its size, rate, hash and channels, and its rows a block at a time."""
+
+    n: int
+    t0_s: float  # the first sample's time; the run file's time starts at 0
     absent: tuple[str, ...]
     ignored: tuple[str, ...]
     sample_hz: float
     csv_sha256: str
+    # the channels present (READ names) CHUNK_ROWS rows at a time; a CSV is read again for them
+    blocks: Callable[[], Iterator[dict[str, np.ndarray]]]
 
 
 def parse_mapping(items: list[str]) -> dict[str, str]:
@@ -88,33 +106,45 @@ def _resolve_names(
     return names, seen
 
 
-def _checked(columns: dict[str, np.ndarray], header: list[str], names: list[str], at, raw: bytes) -> ImportedData:
-    """The checks every source shares (time increasing and evenly spaced); `at(name, k)` locates sample k."""
-    t = columns["t"]
+def _checked(
+    t: np.ndarray,
+    mode_wrong: tuple[int, float] | None,
+    present: set[str],
+    header: list[str],
+    names: list[str],
+    at: Callable[[str, int], str],
+    sha256: str,
+    blocks: Callable[[], Iterator[dict[str, np.ndarray]]],
+) -> ImportedData:
+    """The checks every source shares (time increasing and evenly spaced, modes known); `at(name, k)` locates sample k."""
+    # memory: besides t, one array of steps at a time (the median sorts it in place), then slices
     dt = np.diff(t)
     bad = np.nonzero(dt <= 0)[0]
     if bad.size:
         k = int(bad[0]) + 1
         raise InputError(f"{at('t', k)}: time does not increase ({t[k - 1]:g} s, then {t[k]:g} s)")
-    step = float(np.median(dt))
-    uneven = np.nonzero(np.abs(dt - step) > 0.05 * step)[0]
-    if uneven.size:
-        k = int(uneven[0]) + 1
-        raise InputError(
-            f"{at('t', k)}: samples must be evenly spaced (step {step:g} s, "
-            f"but {dt[k - 1]:g} s here); resample the data first"
-        )
-    n = t.size
-    absent = tuple(name for name in CANONICAL if name not in columns)
+    step = float(np.median(dt, overwrite_input=True))
+    del dt
+    for start in range(0, t.size - 1, CHUNK_ROWS):
+        dt = np.diff(t[start : start + CHUNK_ROWS + 1])
+        uneven = np.nonzero(np.abs(dt - step) > 0.05 * step)[0]
+        if uneven.size:
+            k = start + int(uneven[0]) + 1
+            raise InputError(
+                f"{at('t', k)}: samples must be evenly spaced (step {step:g} s, "
+                f"but {t[k] - t[k - 1]:g} s here); resample the data first"
+            )
+    absent = tuple(name for name in CANONICAL if name not in present)
     ignored = tuple(h for h, name in zip(header, names) if name not in READ)
-    if "mode" in columns:
-        wrong = np.nonzero(~np.isin(columns["mode"], list(MODE_NAMES)))[0]
-        if wrong.size:
-            k = int(wrong[0])
-            raise InputError(f"{at('mode', k)}: {columns['mode'][k]:g} is not a mode ({_MODES})")
-    for name in absent:
-        columns[name] = np.zeros(n)
-    return ImportedData(columns, absent, ignored, 1.0 / step, hashlib.sha256(raw).hexdigest())
+    if mode_wrong is not None:
+        k, value = mode_wrong
+        raise InputError(f"{at('mode', k)}: {value:g} is not a mode ({_MODES})")
+    return ImportedData(int(t.size), float(t[0]), absent, ignored, 1.0 / step, sha256, blocks)
+
+
+def _first_wrong_mode(mode: np.ndarray, offset: int = 0) -> tuple[int, float] | None:
+    wrong = np.nonzero(~np.isin(mode, list(MODE_NAMES)))[0]
+    return (offset + int(wrong[0]), float(mode[wrong[0]])) if wrong.size else None
 
 
 def _read_bytes(path: Path) -> bytes:
@@ -124,41 +154,181 @@ def _read_bytes(path: Path) -> bytes:
         raise InputError(f"{path}: cannot read it ({exc.strerror or exc.__class__.__name__})") from None
 
 
-def read_csv(path: Path, kind: str, mapping: dict[str, str], force_axis: str) -> ImportedData:
-    """Read and check the CSV for a kind; every problem names the file, the line and the column."""
-    path = Path(path)
-    raw = _read_bytes(path)
+def _text_lines(path: Path, digest) -> Iterator[str]:
+    """The file's lines exactly as `text.splitlines()` of the whole decoded file, read a block at a time.
+
+    Every byte read goes into `digest`. A line break split between blocks (\r, then \n) is
+    held back until the next block says whether it is one break or two.
+    """
+    decoder = codecs.getincrementaldecoder("utf-8-sig")()
+    carry = ""
     try:
-        text = raw.decode("utf-8-sig")
+        with open(path, "rb") as fh:
+            while True:
+                raw = fh.read(READ_BLOCK_BYTES)
+                digest.update(raw)
+                text = carry + decoder.decode(raw, final=not raw)
+                if not raw:
+                    if text:
+                        yield from text.splitlines()
+                    return
+                parts = text.splitlines(keepends=True)
+                # the last part may go on in the next block: no line end yet, or a \r a \n may follow
+                carry = (
+                    parts.pop() if parts and (parts[-1].splitlines()[0] == parts[-1] or parts[-1][-1] == "\r") else ""
+                )
+                for part in parts:
+                    yield part.splitlines()[0]
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a text file (it is not UTF-8)") from None
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or not any(cell.strip() for cell in rows[0]):
-        raise InputError(f"{path}:1: header: the file is empty; expected a header row such as t,command,constraint")
-    header = [cell.strip() for cell in rows[0]]
-    names, seen = _resolve_names(f"{path}:1", header, mapping, kind, force_axis)
-    data = [r for r in rows[1:] if any(cell.strip() for cell in r)]
-    if len(data) < MIN_ROWS:
-        raise InputError(f"{path}:{len(rows)}: t: {len(data)} data rows; at least {MIN_ROWS} are needed")
-    columns: dict[str, np.ndarray] = {}
-    line_of = [i + 2 for i, r in enumerate(rows[1:]) if any(cell.strip() for cell in r)]
-    for name in READ:
-        if name not in seen:
-            continue
-        j = seen[name]
-        values = np.empty(len(data))
-        for k, row in enumerate(data):
-            cell = row[j].strip() if j < len(row) else ""
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it ({exc.strerror or exc.__class__.__name__})") from None
+
+
+def _data_chunks(path: Path, digest) -> Iterator[tuple[list[str], list[list[str]], int]]:
+    """(header, a chunk of data rows, the CSV row count so far): the header first with no rows, then the rows.
+
+    Data rows are those with a cell that is not blank; the count is of every CSV row (the
+    header and blank rows included), the old `len(rows)`.
+    """
+    reader = csv.reader(_text_lines(path, digest))
+    header = next(reader, None)
+    yield (header or []), [], 1 if header is not None else 0
+    chunk: list[list[str]] = []
+    count = 1
+    for row in reader:
+        count += 1
+        if any(cell.strip() for cell in row):
+            chunk.append(row)
+            if len(chunk) >= CHUNK_ROWS:
+                yield header or [], chunk, count
+                chunk = []
+        else:
+            chunk.append([])  # a blank row: kept as a marker so that line numbers stay right
+    if chunk:
+        yield header or [], chunk, count
+
+
+class _Lines:
+    """The file line of each data row: data row k is on line k + 2 + the blank rows before it."""
+
+    def __init__(self) -> None:
+        self.starts: list[int] = [0]  # data row where the offset below begins
+        self.offsets: list[int] = [0]  # blank rows before it
+
+    def blank(self, next_data_row: int) -> None:
+        if self.starts[-1] == next_data_row:
+            self.offsets[-1] += 1
+        else:
+            self.starts.append(next_data_row)
+            self.offsets.append(self.offsets[-1] + 1)
+
+    def line(self, k: int) -> int:
+        return k + 2 + self.offsets[bisect.bisect_right(self.starts, k) - 1]
+
+
+def _parse_column(cells: list[str]) -> np.ndarray | None:
+    """Cells as floats, at C speed; None if one is not a number (the slow path then finds which)."""
+    try:
+        return np.fromiter(map(float, cells), dtype=float, count=len(cells))
+    except ValueError:
+        return None
+
+
+def _column_error(cells: list[str], values: np.ndarray | None) -> tuple[int, str] | None:
+    """The first bad cell of a column chunk (its index and what is wrong), as the old per-cell loop said it."""
+    if values is None:
+        for k, cell in enumerate(cells):
             try:
                 value = float(cell)
             except ValueError:
-                what = "is empty" if not cell else f"is not a number ({cell!r})"
-                raise InputError(f"{path}:{line_of[k]}: {name}: {what}") from None
+                stripped = cell.strip()
+                return k, "is empty" if not stripped else f"is not a number ({stripped!r})"
             if not math.isfinite(value):
-                raise InputError(f"{path}:{line_of[k]}: {name}: {cell!r} is not a finite number")
-            values[k] = value
-        columns[name] = values
-    return _checked(columns, header, names, lambda name, k: f"{path}:{line_of[k]}: {name}", raw)
+                return k, f"{cell.strip()!r} is not a finite number"
+        return None
+    bad = np.nonzero(~np.isfinite(values))[0]
+    return (int(bad[0]), f"{cells[int(bad[0])].strip()!r} is not a finite number") if bad.size else None
+
+
+def read_csv(path: Path, kind: str, mapping: dict[str, str], force_axis: str) -> ImportedData:
+    """Read and check the CSV for a kind, streaming; every problem names the file, the line and the column."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    chunks = _data_chunks(path, digest)
+    header_cells, _, _ = next(chunks)
+    if not header_cells or not any(cell.strip() for cell in header_cells):
+        raise InputError(f"{path}:1: header: the file is empty; expected a header row such as t,command,constraint")
+    header = [cell.strip() for cell in header_cells]
+    names, seen = _resolve_names(f"{path}:1", header, mapping, kind, force_axis)
+    present = [name for name in READ if name in seen]
+    lines = _Lines()
+    first_error: dict[str, tuple[int, str]] = {}  # per column, its first bad cell (data row, what)
+    times: list[np.ndarray] = []
+    mode_wrong: tuple[int, float] | None = None
+    n = 0
+    csv_rows = 1
+    for _, chunk, count in chunks:
+        csv_rows = count
+        data = []
+        for row in chunk:
+            if row:
+                data.append(row)
+            else:
+                lines.blank(n + len(data))
+        for name in present:
+            j = seen[name]
+            if name in first_error:
+                continue  # only a column's first bad cell is reported
+            cells = [row[j] if j < len(row) else "" for row in data]
+            values = _parse_column(cells)
+            wrong = _column_error(cells, values)
+            if wrong is not None:
+                first_error[name] = (n + wrong[0], wrong[1])
+                continue
+            assert values is not None
+            if name == "t":
+                times.append(values)
+            elif name == "mode" and mode_wrong is None:
+                mode_wrong = _first_wrong_mode(values, n)
+        n += len(data)
+    if n < MIN_ROWS:
+        raise InputError(f"{path}:{csv_rows}: t: {n} data rows; at least {MIN_ROWS} are needed")
+    for name in present:  # in column order, as the checks ran when the file was read whole
+        if name in first_error:
+            k, what = first_error[name]
+            raise InputError(f"{path}:{lines.line(k)}: {name}: {what}")
+    sha = digest.hexdigest()
+
+    def blocks() -> Iterator[dict[str, np.ndarray]]:
+        again = hashlib.sha256()
+        for _, chunk, _ in _data_chunks(path, again):
+            data = [row for row in chunk if row]
+            if not data:
+                continue
+            block = {}
+            for name in present:
+                j = seen[name]
+                values = _parse_column([row[j] if j < len(row) else "" for row in data])
+                if values is None:
+                    raise InputError(f"{path}: the file changed while it was imported; import it again")
+                block[name] = values
+            yield block
+        if again.hexdigest() != sha:
+            raise InputError(f"{path}: the file changed while it was imported; import it again")
+
+    t = np.concatenate(times)
+    times.clear()  # the time column once, not twice
+    return _checked(
+        t,
+        mode_wrong,
+        set(present),
+        header,
+        names,
+        lambda name, k: f"{path}:{lines.line(k)}: {name}",
+        sha,
+        blocks,
+    )
 
 
 def _mat_variables(path: Path) -> dict[str, np.ndarray]:
@@ -241,7 +411,21 @@ def read_mat(path: Path, kind: str, mapping: dict[str, str], force_axis: str) ->
             raise InputError(f"{path}: {source}[{int(bad[0]) + 1}]: {values[bad[0]]} is not a finite number")
     if n < MIN_ROWS:
         raise InputError(f"{path}: {header[seen['t']]}: {n} samples; at least {MIN_ROWS} are needed")
-    return _checked(columns, header, names, lambda name, k: f"{path}: {header[seen[name]]}[{k + 1}]", raw)
+
+    def blocks() -> Iterator[dict[str, np.ndarray]]:
+        for start in range(0, n, CHUNK_ROWS):
+            yield {name: values[start : start + CHUNK_ROWS] for name, values in columns.items()}
+
+    return _checked(
+        columns["t"],
+        _first_wrong_mode(columns["mode"]) if "mode" in columns else None,
+        set(columns),
+        header,
+        names,
+        lambda name, k: f"{path}: {header[seen[name]]}[{k + 1}]",
+        hashlib.sha256(raw).hexdigest(),
+        blocks,
+    )
 
 
 def read_data(path: Path, kind: str, mapping: dict[str, str], force_axis: str) -> ImportedData:
@@ -298,30 +482,29 @@ def import_csv(
             )
     else:
         loaded = generated_protocol(kind, name, round(imported.sample_hz, 6), rig, Path(csv_path).name)
-    c = imported.columns
-    n = c["t"].size
+    n = imported.n
     default_mode = MODE_EXCITATION if spec.excitation else MODE_FREE
-    mode = c["mode"].astype(np.uint8) if "mode" in c else np.full(n, default_mode, dtype=np.uint8)
-    writer = RunWriter(
-        out,
-        attrs={
-            "kind": kind,
-            "name": loaded.model.name,
-            "device": "import",
-            "operator": operator,
-            "rig_id": rig.config.rig_id,
-            "seed": 0,
-            "protocol_sha256": loaded.sha256,
-            "sample_hz": loaded.model.sample_hz,
-            "command_hz": loaded.model.command_hz,
-            "source_file": Path(csv_path).name,
-            "source_sha256": imported.csv_sha256,
-        },
-        protocol_yaml=loaded.text,
-        rig_yaml=rig.resolved_yaml(),
-        chunk_rows=max(1024, min(n, 1 << 16)),
-    )
+    writer: RunWriter | None = None
     try:
+        writer = RunWriter(
+            out,
+            attrs={
+                "kind": kind,
+                "name": loaded.model.name,
+                "device": "import",
+                "operator": operator,
+                "rig_id": rig.config.rig_id,
+                "seed": 0,
+                "protocol_sha256": loaded.sha256,
+                "sample_hz": loaded.model.sample_hz,
+                "command_hz": loaded.model.command_hz,
+                "source_file": Path(csv_path).name,
+                "source_sha256": imported.csv_sha256,
+            },
+            protocol_yaml=loaded.text,
+            rig_yaml=rig.resolved_yaml(),
+            chunk_rows=max(1024, min(n, CHUNK_ROWS)),
+        )
         writer.event(
             0.0,
             "info",
@@ -340,27 +523,34 @@ def import_csv(
             )
         if imported.ignored:
             writer.event(0.0, "info", f"columns not imported: {', '.join(imported.ignored)}")
-        t0 = float(c["t"][0])
-        force = np.column_stack([c["force_x"], c["force_y"], c["force_z"]])
-        for k in range(n):
-            writer.append(
-                float(c["t"][k] - t0),
-                float(c["command"][k]),
-                float(c["constraint"][k]),
-                float(c["link"][k]),
-                (force[k, 0], force[k, 1], force[k, 2]),
-                int(mode[k]),
-                0.0,
+        for block in imported.blocks():
+            rows = len(block["t"])
+            zeros = np.zeros(rows)
+            force = np.column_stack([block.get(axis, zeros) for axis in ("force_x", "force_y", "force_z")])
+            mode = block["mode"].astype(np.uint8) if "mode" in block else np.full(rows, default_mode, dtype=np.uint8)
+            writer.append_block(
+                block["t"] - imported.t0_s,
+                block.get("command", zeros),
+                block.get("constraint", zeros),
+                block.get("link", zeros),
+                force,
+                mode,
             )
+        writer.close("complete", "")
     except BaseException as exc:
         # an import either writes the whole run or nothing: no partial file is left to look like data
-        try:
-            writer.close("failed", "the import was interrupted")
-        except Exception:
-            pass  # the disk that failed the append may fail the close too: the file goes either way
+        if writer is not None:
+            try:
+                writer.close("failed", "the import was interrupted")
+            except Exception:
+                pass  # the disk that failed the append may fail the close too: the file goes either way
         out.unlink(missing_ok=True)
+        Path(out).with_name(f".{Path(out).name}.closing").unlink(missing_ok=True)
         if isinstance(exc, KeyboardInterrupt):
             raise Interrupted(f"{csv_path}: the import was interrupted; nothing was written") from None
+        if isinstance(exc, OSError):  # the recorder: a full disk, a file-size limit, a vanished medium
+            raise RecorderFault(
+                f"{out}: cannot write the run file ({os_error_reason(exc)}); nothing was written"
+            ) from None
         raise
-    writer.close("complete", "")
     return out

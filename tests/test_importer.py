@@ -104,19 +104,19 @@ def test_an_import_stopped_half_way_leaves_no_file(tmp_path, capsys, monkeypatch
     """Ctrl-C (or a full disk) in the middle of the rows: one line, the exit code, and no partial run file."""
     from coactbench.storage import RunWriter
 
-    rows = ["t,link,force_z"] + [f"{k * 0.001:.3f},{0.022 * (k // 10)},0.3" for k in range(3000)]
+    rows = ["t,link,force_z"] + [f"{k * 0.001:.3f},{0.022 * (k // 10)},0.3" for k in range(40_000)]
     csv_path = tmp_path / "free.csv"
     csv_path.write_text("\n".join(rows) + "\n")
-    real_append = RunWriter.append
+    real_append = RunWriter.append_block
     calls = {"n": 0}
 
-    def append(self, *args, **kwargs):
+    def append(self, *args, **kwargs):  # the importer writes blocks of CHUNK_ROWS rows: fail the second
         calls["n"] += 1
-        if calls["n"] == 1500:
+        if calls["n"] == 2:
             raise fault
         return real_append(self, *args, **kwargs)
 
-    monkeypatch.setattr(RunWriter, "append", append)
+    monkeypatch.setattr(RunWriter, "append_block", append)
     out = tmp_path / "free.h5"
     assert main(["import", str(csv_path), "--kind", "free_space", "-o", str(out)]) == code
     assert words in capsys.readouterr().err
@@ -236,3 +236,138 @@ def test_arbitrary_bytes_named_mat_are_one_clear_error(tmp_path_factory, prefix,
         import_csv(path, "mls", out, load_rig(), mapping={})
     assert "\n" not in str(caught.value) and str(caught.value).startswith(f"{path}: ")
     assert not out.exists()
+
+
+# ---- streaming (issue 12, class 9) and a full disk (class 4) ------------------------------------
+
+
+def _free_csv(path, rows: int, blank_every: int = 0) -> None:
+    lines = ["t,link,force_z"]
+    for k in range(rows):
+        lines.append(f"{k * 0.001:.3f},{0.022 * (k // 10):.3f},0.3")
+        if blank_every and k % blank_every == blank_every - 1:
+            lines.append("")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_the_import_reads_and_writes_in_blocks_of_chunk_rows(tmp_path, monkeypatch):
+    import coactbench.importer as importer
+    from coactbench.storage import RunWriter
+
+    monkeypatch.setattr(importer, "CHUNK_ROWS", 1000)
+    monkeypatch.setattr(importer, "READ_BLOCK_BYTES", 4096)  # lines and \r\n split between reads
+    sizes: list[int] = []
+    real = RunWriter.append_block
+
+    def spy(self, t, *args, **kwargs):
+        sizes.append(len(t))
+        return real(self, t, *args, **kwargs)
+
+    monkeypatch.setattr(RunWriter, "append_block", spy)
+    csv_path = tmp_path / "free.csv"
+    _free_csv(csv_path, 10_500)
+    csv_path.write_bytes(csv_path.read_bytes().replace(b"\n", b"\r\n"))
+    out = tmp_path / "free.h5"
+    assert main(["import", str(csv_path), "--kind", "free_space", "-o", str(out)]) == 0
+    assert sizes == [1000] * 10 + [500]
+    run = read_run(out)
+    np.testing.assert_allclose(run.samples["t"], np.arange(10_500) * 0.001, atol=1e-12)
+    np.testing.assert_allclose(run.samples["link"], 0.022 * (np.arange(10_500) // 10), atol=1e-9)
+    assert run.attrs["samples_sha256"] == run.computed_samples_sha256()
+
+
+def _traced_peak_bytes(tmp_path, rows: int) -> tuple[int, int]:
+    """The Python heap's peak (tracemalloc: every Python and numpy allocation, counted, not timed) of one import."""
+    import tracemalloc
+
+    from coactbench.importer import import_csv
+    from coactbench.rig import load_rig
+
+    rig = load_rig()
+    csv_path = tmp_path / f"free-{rows}.csv"
+    _free_csv(csv_path, rows)
+    tracemalloc.start()
+    try:
+        import_csv(csv_path, "free_space", tmp_path / f"free-{rows}.h5", rig, mapping={})
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return peak, csv_path.stat().st_size
+
+
+def test_the_import_memory_grows_far_slower_than_the_file(tmp_path):
+    # read whole, every row cost some 300 bytes of Python objects (its cells as strings, its list, the
+    # decoded text) on top of its 8-byte floats; streamed, only the time column grows with the file:
+    # 8 bytes a row, and 8 more while its steps are checked. Both files are past the fixed cost of
+    # one block of rows (CHUNK_ROWS rows as strings, about 10 MB), which the smaller would not fill
+    small_peak, _ = _traced_peak_bytes(tmp_path, 100_000)
+    big_peak, _ = _traced_peak_bytes(tmp_path, 300_000)
+    per_row = (big_peak - small_peak) / 200_000
+    assert per_row < 24.0, (small_peak, big_peak, per_row)
+
+
+def test_a_bad_cell_after_blank_rows_in_a_later_block_names_its_line(tmp_path, capsys, monkeypatch):
+    import coactbench.importer as importer
+
+    monkeypatch.setattr(importer, "CHUNK_ROWS", 100)
+    csv_path = tmp_path / "free.csv"
+    _free_csv(csv_path, 1000, blank_every=7)
+    lines = csv_path.read_text().splitlines()
+    target = next(i for i, line in enumerate(lines) if line.startswith("0.750,"))
+    lines[target] = lines[target].replace(",0.3", ",x")
+    lines.insert(900, lines[900].replace("0.3", "inf") if lines[900] else "0.9,1,inf")
+    csv_path.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "free.h5"
+    assert main(["import", str(csv_path), "--kind", "free_space", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    # the first bad cell of the first column that has one, at its line (1-based; blank rows counted)
+    assert err == f"error: {csv_path}:{target + 1}: force_z: is not a number ('x')", err
+    assert not out.exists()
+
+
+def test_a_file_that_changes_between_the_passes_is_refused_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    import coactbench.importer as importer
+
+    csv_path = tmp_path / "free.csv"
+    _free_csv(csv_path, 3000)
+    real = importer.read_csv
+
+    def read_then_edit(*args, **kwargs):
+        checked = real(*args, **kwargs)
+        csv_path.write_text(csv_path.read_text().replace("0.3\n", "0.4\n"))
+        return checked
+
+    monkeypatch.setattr(importer, "read_csv", read_then_edit)
+    out = tmp_path / "free.h5"
+    assert main(["import", str(csv_path), "--kind", "free_space", "-o", str(out)]) == 2
+    assert "the file changed while it was imported" in capsys.readouterr().err
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["free.csv"]
+
+
+@pytest.mark.parametrize("limit_bytes", [20_000, 300_000, 1_500_000])
+def test_an_import_past_a_file_size_limit_is_one_line_exit_1_and_leaves_nothing(tmp_path, limit_bytes):
+    """The disk fills during the import (a file-size limit: no mount needed, runs everywhere)."""
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    def small_files_only():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    csv_path = tmp_path / "free.csv"
+    _free_csv(csv_path, 60_000)  # 1.3 MB of CSV, a 4 MB run file
+    out = tmp_path / "free.h5"
+    proc = subprocess.run(
+        [sys.executable, "-m", "coactbench.cli", "import", str(csv_path), "--kind", "free_space", "-o", str(out)],
+        preexec_fn=small_files_only,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 1, proc.stderr  # not a crash in HDF5's teardown (-11)
+    assert proc.stderr.splitlines() == [
+        f"error: {out}: cannot write the run file (File too large); nothing was written"
+    ]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["free.csv"]
