@@ -11,6 +11,7 @@ named, the limits, and the table of points, in one self-contained page.
 from __future__ import annotations
 
 import html
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,6 +150,59 @@ def table_rows(h: History) -> list[tuple[str, ...]]:
 
 
 COLUMNS = ("#", "started (UTC)", "name", "value", "U", "verdict", "rules")
+
+
+def _number(value: Any) -> float | None:
+    """A finite float, or None (JSON has no NaN or infinity: a value that could not be measured)."""
+    if value is None:
+        return None
+    x = float(value)
+    return x if math.isfinite(x) else None
+
+
+def json_points(h: History) -> list[dict[str, Any]]:
+    """The points as typed values: numbers as numbers (in the result's `unit`), times as ISO 8601 UTC, rules as ints."""
+    c = h.chart
+    points: list[dict[str, Any]] = []
+    for i, row in enumerate(h.points):
+        points.append(
+            {
+                "index": i + 1,
+                "started_utc": row["started_utc"] or None,
+                "name": row["name"] or "",
+                "entry_type": row["entry_type"],
+                "entry_id": row["entry_id"],
+                "path": row["path"],
+                "value": _number(row["result_value"]),
+                "uncertainty": _number(row["result_u_expanded"]),
+                "unit": h.unit,
+                "moving_range": None if i == 0 else _number(c.moving_ranges[i - 1]),
+                "verdict": row["result_verdict"] or None,
+                "rules": list(c.rules_at(i)),
+            }
+        )
+    return points
+
+
+def history_json(h: History, chart: str) -> dict[str, Any]:
+    """`history --json`: the chart's parameters, the points (`json_points`), the signals and the chart file."""
+    c = h.chart
+    return {
+        "result": h.result,
+        "unit": h.unit,
+        "source": h.source,
+        "baseline": c.baseline,
+        "centre": _number(c.centre),
+        "sigma": _number(c.sigma),
+        "ucl": _number(c.ucl),
+        "lcl": _number(c.lcl),
+        "mr_centre": _number(c.mr_centre),
+        "mr_ucl": _number(c.mr_ucl),
+        "acceptance": {"min": _number(h.limits[0]), "max": _number(h.limits[1])},
+        "points": json_points(h),
+        "signals": [{"rule": s.rule, "point": s.index + 1} for s in c.signals],
+        "chart": chart,
+    }
 
 
 def history_html(h: History) -> str:

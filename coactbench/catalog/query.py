@@ -35,12 +35,15 @@ def _until(value: str) -> str:
 
 
 def _where(f: Filters) -> list[Any]:
-    e, r = schema.entries.c, schema.results.c
+    e = schema.entries.c
+    # the results of the entry under test, as a table of their own: a query that already joins `results` (one
+    # row per result) would otherwise correlate the subquery's every table away and leave it no FROM clause
+    r = schema.results.alias("kind_results").c
     clauses: list[Any] = []
     if f.rig:
         clauses.append(e.rig_id == f.rig)
     if f.kind:
-        in_calibration = sa.exists().where(r.entry == e.id, r.kind == f.kind)
+        in_calibration = sa.exists().where(r.entry == e.id, r.kind == f.kind).correlate(schema.entries)
         clauses.append(sa.or_(e.kind == f.kind, sa.and_(e.entry_type == "calibration", in_calibration)))
     if f.status:
         clauses.append(e.status == f.status)

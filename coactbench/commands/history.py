@@ -39,7 +39,7 @@ def history(
     """The result over time: centre line and 3-sigma limits from a baseline, the Nelson rules flagged where they fire."""
     from ..catalog import Filters, open_catalog
     from ..catalog.query import ENTRY_TYPES
-    from ..history import COLUMNS, history_html, result_history, signal_lines, table_rows
+    from ..history import COLUMNS, history_html, history_json, result_history, signal_lines, table_rows
     from ..storage import write_text_atomic
 
     if entry_type is not None and entry_type not in ENTRY_TYPES:
@@ -53,23 +53,7 @@ def history(
     write_text_atomic(target, history_html(h))
     lines = signal_lines(h)
     if as_json:
-        c = h.chart
-        doc = {
-            "result": result,
-            "unit": h.unit,
-            "source": h.source,
-            "baseline": c.baseline,
-            "centre": c.centre,
-            "sigma": c.sigma,
-            "ucl": c.ucl,
-            "lcl": c.lcl,
-            "mr_centre": c.mr_centre,
-            "mr_ucl": c.mr_ucl,
-            "acceptance": {"min": h.limits[0], "max": h.limits[1]},
-            "points": [dict(zip(COLUMNS, row)) for row in table_rows(h)],
-            "signals": [{"rule": s.rule, "point": s.index + 1} for s in c.signals],
-            "chart": str(target),
-        }
+        doc = history_json(h, str(target))
         print(json.dumps(doc, indent=2))
     else:
         _render(h, table_rows(h), COLUMNS)
