@@ -3,6 +3,7 @@ model for the calibrated rig file, and calibration.json."""
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -10,8 +11,9 @@ from typing import Any
 
 from .. import __version__
 from ..analyze import read_analysis_file
+from ..errors import InputError
 from ..storage.reader import read_attrs
-from .run import CampaignState
+from .run import CampaignState, finished
 from .sources import Evidence, sources_for
 from .uncertainty import Decision, Uncertainty, decide, evaluate
 
@@ -220,6 +222,40 @@ def finish_campaign(state: CampaignState, *, overdue: list[str] | None = None) -
         rig_path = folder / "rig.calibrated.yaml"
         write_text_atomic(rig_path, text)
     return Finished(doc, folder / "calibration.json", folder / "certificate.html", rig_path)
+
+
+def completed_campaign(state: CampaignState) -> Finished | None:
+    """The campaign's outputs when it is already complete, else None (there is something left to run or write).
+
+    Complete: every planned run is finished (complete, with a current analysis), `calibration.json` was made
+    from exactly those runs (the same files, the same samples' SHA-256), and the certificate (and, when the
+    calibration identified a model, `rig.calibrated.yaml`) are beside it. Nothing is written.
+    """
+    folder = state.folder
+    paths = (folder / "calibration.json", folder / "certificate.html", folder / "rig.calibrated.yaml")
+    if not all(finished(folder, planned) for planned in state.planned) or not paths[1].is_file():
+        return None
+    try:
+        doc = json.loads(paths[0].read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if (
+        not isinstance(doc, dict)
+        or doc.get("format") != CALIBRATION_FORMAT
+        or doc.get("decision") not in ("pass", "fail")
+    ):
+        return None
+    try:
+        recorded = {(str(r["file"]), str(r["samples_sha256"])) for r in doc.get("runs") or []}
+        current = {(p.file, str(read_attrs(folder / p.file)["samples_sha256"])) for p in state.planned}
+    except (KeyError, TypeError, InputError):
+        return None
+    if recorded != current:
+        return None
+    rig_path = paths[2] if doc.get("identified_model") is not None else None
+    if rig_path is not None and not rig_path.is_file():
+        return None
+    return Finished(doc, paths[0], paths[1], rig_path)
 
 
 def _model_entry(state: CampaignState, ev: Evaluation) -> int:

@@ -51,7 +51,7 @@ def calibrate(
 ) -> None:
     """Run CAMPAIGN.yaml into runs/<UTC>_<name>/: the runs, calibration.json, certificate.html, rig.calibrated.yaml."""
     from ..calibration.campaign import load_campaign
-    from ..calibration.evaluate import finish_campaign
+    from ..calibration.evaluate import completed_campaign, finish_campaign
     from ..calibration.run import campaign_folder, load_state, run_planned, start_campaign
     from ..rig import load_rig
 
@@ -59,6 +59,17 @@ def calibrate(
         if campaign_file is not None:
             raise InputError("give CAMPAIGN.yaml or --resume FOLDER, not both")
         state = load_state(resume)
+        complete = completed_campaign(state)
+        if complete is not None:
+            # nothing to resume: say so, show what it concluded, and run or write nothing
+            err.print(
+                f"campaign {state.campaign.model.name}: already complete in {state.folder} "
+                f"(ended {complete.document.get('ended_utc') or 'at an unrecorded time'}); "
+                f"nothing was run or rewritten",
+                markup=False,
+            )
+            _print_outcome(complete)
+            return
     else:
         if campaign_file is None:
             raise InputError("CAMPAIGN.yaml: missing; give a campaign file (e.g. calibrations/paper-usm.yaml)")
@@ -90,6 +101,11 @@ def calibrate(
 
     for warning in index_if_present([state.folder]):
         err.print(f"warning: {warning}", markup=False)
+    _print_outcome(done)
+
+
+def _print_outcome(done) -> None:
+    """The judged results, the files the campaign wrote, and exit 3 when a result failed its limit."""
     _print_results(done.document)
     for path in (done.calibration_path, done.certificate_path, done.rig_path):
         if path is not None:
