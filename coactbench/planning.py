@@ -64,8 +64,20 @@ def plan(loaded: LoadedProtocol, rig: Rig) -> dict[str, Any]:
             }
             for key in SAFETY_KEYS
         },
-        "warnings": list(loaded.warnings),
+        "warnings": list(loaded.warnings) + real_rig_warnings(loaded, rig),
     }
+
+
+def real_rig_warnings(loaded: LoadedProtocol, rig: Rig) -> list[str]:
+    """What a rig file with serial ports (a real rig) says about the protocol before it is wired:
+    whether its links carry the sample rate, with the numbers."""
+    from .devices.serial import has_ports
+    from .protocol import serial_link_problem
+
+    if not has_ports(rig.config):
+        return []
+    problem = serial_link_problem(loaded, rig.config)
+    return [problem] if problem else []
 
 
 def template_text(kind_name: str) -> str:

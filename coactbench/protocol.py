@@ -140,6 +140,35 @@ def _finish(doc: LoadedYaml, rig: RigConfig) -> LoadedProtocol:
     return LoadedProtocol(model=model, source=doc.source, text=doc.text, warnings=tuple(warnings))
 
 
+def serial_link_problem(loaded: LoadedProtocol, rig: RigConfig) -> str | None:
+    """`file:line: sample_hz: ...` when the rig's serial links cannot carry the protocol's sample rate.
+
+    Known from the rig file alone (its baud rates), so `protocol validate` and `run --dry-run`
+    say it before anyone wires the rig; `run --device serial` refuses it.
+    """
+    from .devices.serial import rig_link_capacity
+
+    limit_hz, reason = rig_link_capacity(rig)
+    if loaded.model.sample_hz <= limit_hz:
+        return None
+    line = read_line_of(loaded, ("sample_hz",))
+    return (
+        f"{loaded.source}:{line}: sample_hz: {loaded.model.sample_hz:g} Hz is more than the links carry: "
+        f"{reason}; on the real rig use sample_hz {_whole_multiple_below(loaded.model.command_hz, limit_hz)} "
+        f"or less, or faster baud rates in the rig file"
+    )
+
+
+def _whole_multiple_below(command_hz: float, limit_hz: float) -> str:
+    n = int(limit_hz // command_hz)
+    return f"{n * command_hz:g}" if n >= 1 else f"{limit_hz:.0f} (with a slower command_hz)"
+
+
+def read_line_of(loaded: LoadedProtocol, path: tuple) -> int:
+    """The line of a key in the protocol's text (1 when it is not written: a default)."""
+    return parse_yaml_text(loaded.text, loaded.source).line_of(path)
+
+
 def load_protocol(path: Path | str, rig: RigConfig) -> LoadedProtocol:
     """Load and validate a protocol file for this rig; raise InputErrors listing every problem."""
     return _finish(read_yaml_file(path), rig)

@@ -27,6 +27,23 @@ from .rig import Rig
 from .storage import RunWriter, check_room_for, estimated_run_bytes, os_error_reason
 from .tare import tare_problem, tare_values
 
+# a slip that resumes within this long is the same slip: the USM's stick-slip under a steady push
+# sets and clears the board's flag many times a second, and one event per edge buries the log
+SLIP_QUIET_S = 0.1
+
+
+@dataclass
+class _SlipEpisode:
+    """One slip, from the first tick the board flagged it to the last, with its peak force."""
+
+    start_s: float
+    force_n: float  # at the start: the force the USM gave at
+    link_deg: float
+    constraint_deg: float
+    last_s: float
+    peak_force_n: float  # the largest |force| within it
+    flags: int = 1  # how many times the flag was raised within it
+
 
 class SafetyTrip(Exception):
     """A safety limit tripped; the run is aborted with this reason."""
@@ -139,6 +156,11 @@ def open_run_writer(
                 f"{loaded.source}: sample_hz: {p.sample_hz:g} Hz is more than the links carry: "
                 f"{devices.max_sample_hz_reason}"
             )
+        if devices.min_sample_hz is not None and p.sample_hz < devices.min_sample_hz:
+            raise InputError(
+                f"{loaded.source}: sample_hz: {p.sample_hz:g} Hz is too slow for the rig: "
+                f"{devices.min_sample_hz_reason} (sample_hz {devices.min_sample_hz:g} or more)"
+            )
         check_room_for(path, estimated_run_bytes(loaded.schedule.n_ticks, len(truth_names or {})))
         try:
             return RunWriter(
@@ -226,6 +248,7 @@ class _RunLoop:
         self.t = 0.0
         self.last_constraint = 0.0
         self.tare: ZeroReading | None = None
+        self.slip: _SlipEpisode | None = None
 
     def run(self, stops: StopRequests) -> None:
         """The run from the devices' start to its last tick; a fault or stop becomes the status."""
@@ -356,8 +379,10 @@ class _RunLoop:
             force = read_force()
             self.last_constraint = fb.usm_deg
             append(t, setpoint, fb.usm_deg, link, force, mode, late, truth_sample())
-            if fb.slip and not slipping:
-                self._slip(t, link, fb.usm_deg, force)
+            if fb.slip:
+                self._slipping(t, link, fb.usm_deg, force[self.axis], not slipping)
+            elif self.slip is not None and t - self.slip.last_s >= SLIP_QUIET_S:
+                self._slip_ended()
             slipping = fb.slip
             if watch is not None:
                 change = watch(link - fb.usm_deg)
@@ -368,14 +393,37 @@ class _RunLoop:
                 progress(t, link, force[self.axis])
                 next_progress = t + self.progress_every_s
 
-    def _slip(self, t: float, link: float, constraint: float, force: tuple[float, float, float]) -> None:
+    def _slipping(self, t: float, link: float, constraint: float, force_n: float, raised: bool) -> None:
+        """A tick with the board's slip flag set: a new slip, or more of the one under way."""
+        s = self.slip
+        if s is None:
+            self.slip = _SlipEpisode(t, force_n, link, constraint, t, abs(force_n))
+            return
+        s.last_s, s.peak_force_n = t, max(s.peak_force_n, abs(force_n))
+        s.flags += raised
+
+    def _slip_ended(self, still: bool = False) -> None:
+        """Record the slip under way as one event at its start: its end, duration and peak force."""
+        s, self.slip = self.slip, None
+        if s is None:
+            return
+        until = "still slipping when the run ended" if still else f"until {s.last_s:.3f} s"
         self.writer.event(
-            t,
+            s.start_s,
             "warning",
-            f"slip: the USM was back-driven at {force[self.axis]:.2f} N "
-            f"(link {link:.3f} deg, constraint {constraint:.3f} deg)",
+            f"slip: the USM was back-driven at {s.force_n:.2f} N (link {s.link_deg:.3f} deg, constraint "
+            f"{s.constraint_deg:.3f} deg), {until} ({s.last_s - s.start_s:.3f} s, flagged {s.flags} "
+            f"time{'s' if s.flags > 1 else ''}), peak {s.peak_force_n:.2f} N",
             code="slip",
-            values={"force_n": force[self.axis], "link_deg": link, "constraint_deg": constraint},
+            values={
+                "force_n": s.force_n,
+                "link_deg": s.link_deg,
+                "constraint_deg": s.constraint_deg,
+                "end_t_s": s.last_s,
+                "duration_s": s.last_s - s.start_s,
+                "peak_force_n": s.peak_force_n,
+                "flags": s.flags,
+            },
         )
 
     def _contact(self, change: int, t: float, link: float, constraint: float) -> None:
@@ -409,6 +457,7 @@ class _RunLoop:
     def finish(self) -> None:
         """The safe stop, the links' statistics, the file's final status; then the devices close."""
         d, w, t = self.devices, self.writer, self.t
+        self._slip_ended(still=self.slip is not None and t - self.slip.last_s < SLIP_QUIET_S)
         _safe_stop(d, self.last_constraint, w, t)
         extra: dict[str, object] = {
             f"link_{name}_{key}": value

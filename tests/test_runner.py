@@ -73,3 +73,34 @@ def test_an_overrun_on_a_device_that_has_a_limit_stops_the_run_safely(tmp_path, 
     assert run.samples["t"][-1] == pytest.approx(1.0)
     assert [e.level for e in run.events if e.code == "safe_stop"] == ["info"]
     assert not devices.clock.world.enabled  # the motor is off
+
+
+def test_a_flickering_slip_flag_is_one_slip_event_with_its_start_end_and_peak(tmp_path, paper_rig):
+    """The board raises its slip flag on every other tick for 0.3 s (stick-slip), then once more at
+    2 s: two slip events, the first spanning the 0.3 s with its flag count, not 150 events."""
+    loaded = load_protocol(PROTOCOLS / "step.yaml", paper_rig.config)
+    devices = open_devices("sim", paper_rig, loaded.model, 0)
+    usm = devices.usm
+    ticks = {"k": 0}
+
+    def flagged(feedback: UsmFeedback) -> UsmFeedback:
+        k = ticks["k"]
+        ticks["k"] += 1
+        t = k / loaded.model.sample_hz
+        slip = (1.0 <= t < 1.3 and k % 2 == 0) or k == 2000
+        return feedback._replace(slip=slip)
+
+    poll, set_point = usm.poll, usm.set_point
+    usm.poll = lambda: flagged(poll())
+    usm.set_point = lambda deg: flagged(set_point(deg))
+    path = tmp_path / "slips.h5"
+    assert run_protocol(loaded, paper_rig, devices, path, seed=0).status == "complete"
+    slips = [e for e in read_run(path).events if e.code == "slip"]
+    assert len(slips) == 2
+    first, second = slips
+    # the first flagged tick is the first at or after 1.0 s; the ticks run from the first poll
+    assert first.t == pytest.approx(1.0, abs=0.002) and first.values["end_t_s"] == pytest.approx(1.298, abs=0.002)
+    assert first.values["flags"] == 150 and first.values["duration_s"] == pytest.approx(0.298, abs=0.003)
+    assert first.values["peak_force_n"] >= abs(first.values["force_n"])
+    assert "until 1.29" in first.message and "flagged 150 times" in first.message
+    assert second.t == pytest.approx(2.0, abs=0.002) and second.values["flags"] == 1

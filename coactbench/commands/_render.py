@@ -79,7 +79,7 @@ def render_plan(out: Console, p: dict[str, Any], *, segments: bool = False) -> N
         safety.add_row(key, _fmt(s["rig"]), _fmt(s["protocol"]), _fmt(s["effective"]))
     out.print(safety)
     for warning in p["warnings"]:
-        out.print(f"warning: {warning}", markup=False, style="yellow")
+        out.print(f"warning: {warning}", markup=False, style="yellow", soft_wrap=True)  # one line each
     if segments:
         table = Table(title="Segments", title_justify="left")
         for col in ("from (s)", "to (s)", "what"):

@@ -16,7 +16,7 @@ from rich.console import Console
 from .. import kinds
 from ..errors import InputError, InputErrors
 from ..kinds.base import jsonable
-from ..planning import plan, template_text
+from ..planning import plan, real_rig_warnings, template_text
 from ..protocol import load_protocol
 from ..rig import load_rig
 from ._render import render_plan
@@ -57,7 +57,7 @@ def validate(
                 err.print(line, markup=False)
             continue
         out.print(f"{path}: ok", markup=False)
-        for warning in loaded.warnings:
+        for warning in (*loaded.warnings, *real_rig_warnings(loaded, rig)):
             out.print(f"warning: {warning}", markup=False)
     if failed:
         raise typer.Exit(code=InputError.exit_code)

@@ -61,6 +61,20 @@ def run(
         err.print(f"warning: {what} is past its calibration due date", markup=False)
     p = loaded.model
     seed = rig.config.sim.seed if seed is None else seed
+    from ..devices.serial import has_ports
+
+    if device == "serial" and has_ports(rig.config):  # (a rig without ports is refused for that first)
+        from ..protocol import serial_link_problem
+
+        problem = serial_link_problem(loaded, rig.config)
+        if problem:
+            raise InputError(problem)  # before the ports are opened: nothing moves, nothing is written
+    elif device == "sim" and has_ports(rig.config):
+        err.print(
+            f"note: {rig.source} names serial ports, but this run is on the simulated rig; "
+            f"give --device serial to run the real one",
+            markup=False,
+        )
     if dry_run:
         _print_plan(loaded, rig)
         return

@@ -95,7 +95,9 @@ class ForceSensor(Protocol):
         """Subtract this from every reading from now on."""
         ...
 
-    def start(self, sample_hz: float) -> None: ...
+    def start(self, sample_hz: float) -> None:
+        """Stream at sample_hz; return once read_n has a reading (the USM is enabled next)."""
+        ...
 
     def read_n(self) -> tuple[float, float, float]:
         """The latest (Fx, Fy, Fz) in N."""
@@ -163,6 +165,10 @@ class RigDevices:
     # how late a tick may start before the supervisor stops the run (None: lateness harms nothing,
     # as on the simulated rig, whose physics waits for the loop); the real board's watchdog sets it
     max_tick_late_s: float | None = 0.05
+    # the lowest sample rate the devices allow (None: any), and why: the real board's watchdog
+    # must be fed a setpoint, which the driver does on a tick at least every half watchdog
+    min_sample_hz: float | None = None
+    min_sample_hz_reason: str = ""
     # on the simulated rig, the parameters this run's world drew from its seed (sim.variation)
     simulated: dict[str, Any] = field(default_factory=dict)
 

@@ -211,3 +211,37 @@ def test_a_seed_numpy_cannot_take_is_refused_and_nothing_is_written(tmp_path, ca
     assert main(["run", str(PROTOCOLS / "step.yaml"), "--seed", seed, "-o", str(out), "-q"]) == 2
     assert f"--seed: {seed} is not a seed; give a whole number from 0 to 4294967295" in capsys.readouterr().err
     assert not out.exists()
+
+
+def _ported_rig(tmp_path, baud: int = 115200):
+    """The built-in rig with serial ports named: a real rig (the ports need not exist to plan a run)."""
+    from coactbench.rig import builtin_rig_text
+
+    text = builtin_rig_text().replace("usm: {port: null, baud: 115200", f"usm: {{port: /dev/ttyUSB0, baud: {baud}")
+    text = text.replace("force_sensor: {port: null, baud: 115200", f"force_sensor: {{port: /dev/ttyUSB1, baud: {baud}")
+    path = tmp_path / "real-rig.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_a_real_rig_says_at_validate_and_dry_run_what_its_links_carry(tmp_path, capsys):
+    """The link capacity is known from the rig file: validate and the plan warn with the numbers,
+    a serial dry run refuses (exit 2), and a rig with ports run on the simulator says so."""
+    rig = _ported_rig(tmp_path)
+    step = PROTOCOLS / "step.yaml"
+    assert main(["protocol", "validate", str(step), "--rig", str(rig)]) == 0
+    out = capsys.readouterr().out
+    assert f"{step}: ok" in out
+    assert "sample_hz: 1000 Hz is more than the links carry: coact-usm/1 at 115200 baud carries 206 samples/s" in out
+    assert "on the real rig use sample_hz 200 or less" in out
+    assert main(["run", str(step), "--rig", str(rig), "--device", "serial", "--dry-run"]) == 2
+    assert "1000 Hz is more than the links carry" in capsys.readouterr().err
+    assert main(["run", str(step), "--rig", str(rig), "--dry-run"]) == 0
+    said = capsys.readouterr()
+    assert "names serial ports, but this run is on the simulated rig; give --device serial" in said.err
+    assert "more than the links carry" in said.out  # the plan's warnings
+    fast = _ported_rig(tmp_path, baud=921600)
+    assert main(["protocol", "validate", str(step), "--rig", str(fast)]) == 0
+    assert "links carry" not in capsys.readouterr().out
+    assert main(["protocol", "validate", str(step)]) == 0  # the built-in rig has no ports: nothing to say
+    assert "links carry" not in capsys.readouterr().out

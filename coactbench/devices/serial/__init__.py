@@ -40,6 +40,22 @@ def open_force_sensor(rig: RigConfig):
     return SriM8128(c.port, c.baud, c.timeout_s, sensor_model=rig.force_sensor.model)
 
 
+def has_ports(rig: RigConfig) -> bool:
+    """Whether the rig file names a serial port for any device: a real rig, not only a simulated one."""
+    return any(getattr(rig.connection, device).port for device in _PORT_OF)
+
+
+def rig_link_capacity(rig: RigConfig) -> tuple[float, str]:
+    """The sample rate the rig file's baud rates carry, and why, before any device is opened.
+
+    The board's own request limit (CFG max_rate_hz) is known only once it answers; the encoder
+    resolution is the rig file's. `run` checks again with what the board reports.
+    """
+    import math
+
+    return max_sample_rate(rig, rig.usm.encoder_resolution_deg, math.inf)
+
+
 def max_sample_rate(rig: RigConfig, board_res_deg: float, board_max_rate_hz: float) -> tuple[float, str]:
     """The sample rate both links carry, and why, in numbers."""
     from .sri import FRAME_BYTES, sri_max_frame_hz
@@ -98,4 +114,10 @@ def open_serial_rig(rig: Rig):
         max_sample_hz_reason=reason,
         # a tick later than the board's watchdog would find the motor already disabled
         max_tick_late_s=usm.config.watchdog_ms / 1000.0,
+        min_sample_hz=2000.0 / usm.config.watchdog_ms,
+        min_sample_hz_reason=(
+            f"the USM board disables the motor after {usm.config.watchdog_ms:g} ms without a setpoint "
+            f"(CFG watchdog_ms), and the driver resends the setpoint on the ticks between commands, "
+            f"which must come at least every {usm.config.watchdog_ms / 2:g} ms"
+        ),
     )

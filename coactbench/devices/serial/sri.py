@@ -211,6 +211,12 @@ class SriM8128:
         self.tare_n = zero_n
 
     def start(self, sample_hz: float) -> None:
+        """Stream frames at sample_hz; returns once the first frame is in.
+
+        Waiting here, not at the first read, matters: the runner enables the USM next, and the
+        board's watchdog runs from then on; at 10 frames/s the first frame takes 100 ms, two
+        watchdogs, which the first setpoint must not wait for.
+        """
         self._ask("SMPF", f"{sample_hz:g}")
         self.parser.reset_sequence()
         self._send("AT+GSD")
@@ -219,6 +225,7 @@ class SriM8128:
         # "the stream stopped": no frame for a few timeouts (and never less than a few frame periods)
         self._stall_s = max(4.0 * self.timeout_s, 4.0 / self.stream_hz)
         self._last_frame_at = self._port.monotonic()
+        self._wait_first_frame()
 
     def read_n(self) -> tuple[float, float, float]:
         """The latest (Fx, Fy, Fz) minus the tare, in N."""

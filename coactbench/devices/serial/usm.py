@@ -21,6 +21,13 @@ idempotent), so a lost or garbled reply is retried: up to ATTEMPTS requests shar
 rig's `timeout_s`, and a garbled reply (bad checksum, or ERR 1 for a request the board got
 garbled) is retried at once. Only when all attempts fail does the driver raise a
 DeviceError. Lost, garbled and stale replies are counted in `stats` (LinkStats).
+
+The board disables a motor that gets no `P` for its watchdog (CFG watchdog_ms), and an `F`
+does not feed it. So a poll that comes a quarter watchdog or more after the last setpoint is
+sent as that setpoint again (`P`, answered like `F`): a protocol whose command period is
+longer than the watchdog (10 Hz against 50 ms) still runs, as long as it samples at least
+every half watchdog, which keeps every gap between setpoints under three quarters of it
+(the runner refuses slower sampling, `RigDevices.min_sample_hz`).
 """
 
 from __future__ import annotations
@@ -38,6 +45,10 @@ FLAG_ENABLED, FLAG_WATCHDOG, FLAG_SLIP, FLAG_ENCODER_FAULT = 1, 2, 4, 8
 ERR_CHECKSUM, ERR_SYNTAX, ERR_RANGE, ERR_NOT_ENABLED = 1, 2, 3, 4
 ERR_TEXT = {ERR_CHECKSUM: "checksum", ERR_SYNTAX: "syntax", ERR_RANGE: "range", ERR_NOT_ENABLED: "not enabled"}
 BITS_PER_BYTE = 10  # 8N1: a start bit, 8 data bits, a stop bit
+
+
+class NotEnabled(DeviceError):
+    """The board refused a setpoint because the motor is not enabled (ERR 4)."""
 
 
 class LineError(ValueError):
@@ -131,6 +142,8 @@ class CoactUsm:
         self.enabled = False
         self._buf = bytearray()
         self._seq = 0
+        self._setpoint_counts: int | None = None  # the last P's, while enabled
+        self._setpoint_at = -math.inf  # when it was sent (the port's monotonic clock)
         self._t_wraps = 0
         self._last_t_us: int | None = None
         self._port = open_port(port, baud, "USM board")
@@ -150,20 +163,38 @@ class CoactUsm:
     def enable(self) -> None:
         self._command("EN 1", "OK")
         self.enabled = True
+        self._setpoint_counts, self._setpoint_at = None, self._port.monotonic()  # the watchdog runs from here
 
     def disable(self) -> None:
         self._command("EN 0", "OK")
         self.enabled = False
+        self._setpoint_counts = None
 
     def zero(self) -> None:
         self._command("Z", "OK")
 
     def set_point(self, setpoint_deg: float) -> UsmFeedback:
         counts = int(round(setpoint_deg / self.config.res_deg))
+        self._setpoint_counts, self._setpoint_at = counts, self._port.monotonic()
         return self._feedback(lambda seq: f"P {seq} {counts}")
 
     def poll(self) -> UsmFeedback:
+        counts = self._setpoint_counts
+        if counts is not None and self._port.monotonic() - self._setpoint_at >= self.keepalive_s:
+            # feed the watchdog: the same setpoint again, which the board answers as a poll
+            self._setpoint_at = self._port.monotonic()
+            try:
+                return self._feedback(lambda seq: f"P {seq} {counts}")
+            except NotEnabled:
+                # the board disabled the motor on its own (its watchdog, a fault): a poll reports
+                # that state, as an F would have; it is the runner's to judge, not the driver's
+                self._setpoint_counts = None
         return self._feedback(lambda seq: f"F {seq}")
+
+    @property
+    def keepalive_s(self) -> float:
+        """How long after a setpoint a poll resends it: a quarter of the board's watchdog."""
+        return self.config.watchdog_ms / 4000.0
 
     def close(self) -> None:
         if self._port.closed:
@@ -285,7 +316,7 @@ class CoactUsm:
         code = int(words[1]) if len(words) > 1 and words[1].isdigit() else 0
         text = " ".join(words[2:]) or ERR_TEXT.get(code, "unknown")
         if code == ERR_NOT_ENABLED:
-            raise DeviceError(
+            raise NotEnabled(
                 f"the USM board on {self.port_name} refused {what}: the motor is not enabled (ERR 4 {text})"
             )
         raise DeviceError(f"the USM board on {self.port_name} refused {what} (ERR {code} {text})")

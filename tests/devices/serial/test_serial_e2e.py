@@ -370,13 +370,15 @@ def test_a_sample_rate_the_baud_rate_cannot_carry_is_refused(make_emulator, tmp_
     rig_path = write_test_rig(emu, tmp_path / "slow-rig.yaml", baud=115200)
     proc, out = run_serial(tmp_path, protocol_path, rig_path)
     assert proc.returncode == 2
+    line = next(i for i, text in enumerate(protocol_path.read_text().splitlines(), 1) if text.startswith("sample_hz:"))
     assert proc.stderr.strip() == (
-        f"error: {protocol_path}: sample_hz: 1000 Hz is more than the links carry: coact-usm/1 at 115200 baud carries "
-        "206 samples/s (56 bytes a tick for a request and its reply, 10 bits a byte); "
-        "the SRI M8128 at 115200 baud carries 372 frames/s (31-byte frames)"
+        f"error: {protocol_path}:{line}: sample_hz: 1000 Hz is more than the links carry: coact-usm/1 at 115200 baud "
+        "carries 206 samples/s (56 bytes a tick for a request and its reply, 10 bits a byte); "
+        "the SRI M8128 at 115200 baud carries 372 frames/s (31-byte frames); "
+        "on the real rig use sample_hz 200 or less, or faster baud rates in the rig file"
     )
     assert not out.exists()
-    assert emu.received["EN 1"] == 0
+    assert emu.received["EN 1"] == 0 and emu.received["P"] == 0  # refused from the rig file's baud rates
 
 
 STEP_WITH_INSTRUCTIONS = STEP_SHORT.format(hold_s=0.3).replace(
@@ -482,4 +484,47 @@ def test_ctrl_c_at_the_prompt_cancels_and_writes_nothing(make_emulator, tmp_path
         _, stderr = proc.communicate(timeout=20)
     assert proc.returncode == 130
     assert stderr.decode().strip().splitlines()[-1] == "error: cancelled before the start; no run file was written"
+    assert not out.exists() and emu.received["EN 1"] == 0
+
+
+STEP_SLOW = """\
+kind: step
+name: step-slow
+command_hz: 1
+sample_hz: 5
+settle_s: 1
+amplitudes_deg: [1]
+hold_s: 2
+return_to_zero: true
+"""
+
+
+@pytest.mark.realtime
+def test_a_command_period_longer_than_the_watchdog_keeps_the_motor_enabled(make_emulator, tmp_path):
+    """1 Hz setpoints against an 800 ms watchdog: the polls between them resend the setpoint (every
+    quarter watchdog, 200 ms), so the board never trips, and the run completes at 5 samples/s (a
+    sample every 200 ms, within half the watchdog; the slack to the watchdog is 400 ms)."""
+    protocol_path = tmp_path / "step-slow.yaml"
+    protocol_path.write_text(STEP_SLOW)
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path, watchdog_ms=800.0)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 0, proc.stderr
+    run = read_run(out)
+    assert run.status == "complete" and emu.watchdog_trips == 0
+    commands = int(run.n / 5)  # one per second
+    assert emu.received["P"] > 2 * commands  # the setpoints, and as many again resent between them
+
+
+def test_a_sample_rate_too_slow_for_the_watchdog_is_refused(make_emulator, tmp_path):
+    """At 5 samples/s a 50 ms watchdog cannot be fed: refused before the motor is enabled, with why."""
+    protocol_path = tmp_path / "step-slow.yaml"
+    protocol_path.write_text(STEP_SLOW)
+    emu, rig_path = serve(make_emulator, tmp_path, protocol_path, watchdog_ms=50.0)
+    proc, out = run_serial(tmp_path, protocol_path, rig_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (
+        f"error: {protocol_path}: sample_hz: 5 Hz is too slow for the rig: the USM board disables the motor "
+        "after 50 ms without a setpoint (CFG watchdog_ms), and the driver resends the setpoint on the ticks "
+        "between commands, which must come at least every 25 ms (sample_hz 40 or more)"
+    )
     assert not out.exists() and emu.received["EN 1"] == 0

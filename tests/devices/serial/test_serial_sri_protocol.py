@@ -119,6 +119,22 @@ def test_stream_at_the_sample_rate_counts_gaps_and_bad_frames_then_stops():
     assert sri.stats.as_dict() == {"sent": 7, "lost": 1, "corrupted": 1, "resynchronised": 1, "gaps": 1, "stale": 0}
 
 
+def test_start_returns_with_the_first_frame_so_the_motor_is_enabled_after_it():
+    """At 10 frames/s the first frame takes 100 ms, two of the USM board's watchdogs: start() waits
+    for it, so the runner, which enables the USM next, sends its first setpoint at once."""
+    script = OPEN + [
+        (b"AT+SMPF=10\r\n", b"ACK+SMPF=10$OK\r\n"),
+        (b"AT+GSD\r\n", [(0.1, frame(1, 2.5))]),
+        (b"AT+GSD=STOP\r\n", b"ACK+GSD=STOP$OK\r\n"),
+    ]
+    with ExpectedPort(script) as peer:
+        sri = SriM8128(peer, 115200, 0.05)
+        sri.start(10)
+        assert peer.now == pytest.approx(0.1)  # start() returned when the frame came, not before
+        assert sri.read_n() == (2.5, 0.0, 0.0) and peer.now == pytest.approx(0.1)  # the first read waits no more
+        sri.close()
+
+
 def test_a_stream_that_stops_is_a_device_error():
     script = OPEN + [
         (b"AT+SMPF=100\r\n", b"ACK+SMPF=100$OK\r\n"),
@@ -127,10 +143,10 @@ def test_a_stream_that_stops_is_a_device_error():
     ]
     with ExpectedPort(script) as peer:
         sri = SriM8128(peer, 115200, 0.05)
-        sri.start(100)
+        sri.start(100)  # returns with the first frame, which came at once
         peer.sleep(0.03)
         assert sri.read_n() == (1.0, 0.0, 0.0)
-        peer.sleep(0.19)  # within the stall limit, 4 timeouts (0.2 s): the latest frame again
+        peer.sleep(0.16)  # 0.19 s after it, within the stall limit, 4 timeouts (0.2 s): the latest frame again
         assert sri.read_n() == (1.0, 0.0, 0.0)
         peer.sleep(0.02)
         with pytest.raises(

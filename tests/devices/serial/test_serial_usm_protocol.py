@@ -88,6 +88,61 @@ def test_every_command_byte_for_byte():
     assert usm.stats.as_dict() == {"sent": 7, "lost": 0, "corrupted": 0, "resynchronised": 0, "gaps": 0, "stale": 0}
 
 
+def test_a_poll_a_quarter_watchdog_after_the_last_setpoint_resends_it():
+    """The board's 50 ms watchdog is fed by P only: a poll 12.5 ms or more after the last setpoint
+    goes out as that setpoint again (a command period of 100 ms still keeps the motor enabled);
+    a poll sooner, or with the motor disabled, is an F."""
+    s = b"S 0 1000000 450 -12 1 *5C\n"
+    script = OPEN + [
+        (b"EN 1 *1A\n", b"OK *04\n"),
+        (b"P 0 455 *54\n", s),
+        (b"F 1 *57\n", b"S 1 1001000 451 -12 1 *5D\n"),  # 12 ms after P: a poll
+        (b"P 2 455 *56\n", b"S 2 1013000 452 -12 1 *5E\n"),  # 13 ms after P: the setpoint again
+        (b"F 3 *55\n", b"S 3 1014000 452 -12 1 *58\n"),  # 1 ms after that P: a poll
+        (b"EN 0 *1B\n", b"OK *04\n"),
+        (b"F 4 *52\n", b"S 4 1100000 452 -12 0 *5A\n"),  # disabled: never a setpoint
+    ]
+    with ExpectedPort(script) as peer:
+        usm = CoactUsm(peer, 115200, 0.3)
+        assert usm.keepalive_s == pytest.approx(0.0125)
+        usm.enable()
+        usm.set_point(10.01)
+        peer.sleep(0.012)
+        usm.poll()
+        peer.sleep(0.001)
+        usm.poll()
+        peer.sleep(0.001)
+        usm.poll()
+        usm.disable()
+        peer.sleep(0.1)
+        usm.poll()
+        usm.close()
+
+
+def test_a_resent_setpoint_the_board_refuses_as_disabled_becomes_a_poll_that_says_so():
+    """The watchdog tripped before the poll: its resent P is refused (twice: an ERR is believed only
+    when repeated), and the poll reports the board's state with an F instead of raising."""
+    err4 = b"ERR 4 not enabled *41\n"
+    script = OPEN + [
+        (b"EN 1 *1A\n", b"OK *04\n"),
+        (b"P 0 455 *54\n", b"S 0 1000000 450 -12 1 *5C\n"),
+        (b"P 1 455 *55\n", err4),
+        (b"P 2 455 *56\n", err4),
+        (b"F 3 *55\n", b"S 3 1020000 452 -12 2 *5C\n"),
+        (b"F 4 *52\n", b"S 4 1020000 452 -12 2 *5B\n"),  # no setpoint to resend any more
+    ]
+    with ExpectedPort(script) as peer:
+        usm = CoactUsm(peer, 115200, 0.3)
+        usm.enable()
+        usm.set_point(10.01)
+        peer.sleep(0.02)
+        fb = usm.poll()
+        assert fb.watchdog_tripped and not fb.enabled
+        peer.sleep(0.02)
+        usm.poll()
+        usm._port.close()
+
+
 def test_flags_decode_to_feedback():
     script = OPEN + [(b"F 0 *56\n", b"S 0 2001000 -90 3 14 *62\n")]
     assert encode_line("S 0 2001000 -90 3 14") == b"S 0 2001000 -90 3 14 *62\n"
