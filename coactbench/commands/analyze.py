@@ -14,7 +14,7 @@ from ..analyze import RunAnalysis, analysis_document, analysis_is_current, analy
 from ..errors import InputError, LimitFailed
 from ..formatting import fmt_number
 from ..lti import format_tf
-from ..storage import RunData, analysis_path, read_run, run_files_in, write_json_atomic
+from ..storage import RunData, analysis_path, os_error_reason, read_run, run_files_in, write_json_atomic
 from ._render import OUTCOME_STYLE
 
 console = Console(highlight=False)
@@ -75,6 +75,8 @@ def analyze(
     for path in paths:
         try:
             run, doc, analysis = _analyse_one(path, allow_modified)
+        except WriteFailed:
+            raise
         except InputError as exc:
             if run_files:
                 raise
@@ -106,6 +108,11 @@ def analyze(
         )
 
 
+class WriteFailed(InputError):
+    """An analysis file that cannot be written (a read-only folder, a full disk): it stops the command, since
+    the next one would fail the same way. The write is atomic, so no partial file is left."""
+
+
 def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAnalysis]:
     run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
     try:
@@ -113,7 +120,13 @@ def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAn
     except ValueError as exc:
         raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
     doc = analysis_document(run, analysis)
-    write_json_atomic(analysis_path(run.path), doc)
+    target = analysis_path(run.path)
+    try:
+        write_json_atomic(target, doc)  # a temporary file beside it, renamed over it: all or nothing
+    except OSError as exc:
+        raise WriteFailed(
+            f"{target}: cannot write the analysis ({os_error_reason(exc)}); nothing was written for {run.path}"
+        ) from None
     return run, doc, analysis
 
 
