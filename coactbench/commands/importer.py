@@ -11,7 +11,7 @@ from .. import kinds
 from ..importer import CANONICAL, import_csv, parse_mapping
 from ..rig import load_rig
 
-console = Console(highlight=False)
+console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 
 
 def register(app: typer.Typer) -> None:

@@ -9,7 +9,7 @@ from rich.console import Console
 
 from ..errors import InputError, LimitFailed
 
-console = Console(highlight=False)
+console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 err = Console(stderr=True, highlight=False, soft_wrap=True)
 
 

@@ -18,7 +18,7 @@ from ..runner import run_protocol
 from ..storage import run_file_name
 from ._render import wait_for_enter
 
-console = Console(highlight=False)
+console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 
 
 def register(app: typer.Typer) -> None:
@@ -106,12 +106,16 @@ def run(
             transient=True,
         ) as bar:
             task = bar.add_task(p.name, total=duration_s, sim="", live="")
+            phase_of = _phases(loaded)
+            # a kind that answers contacts may end before its plan (the sweep stops at its first)
+            planned = f"{'at most ' if loaded.kind.watches_contact else ''}{duration_s:.2f} s"
 
             def progress(t_s: float, link_deg: float, force_n: float) -> None:
                 bar.update(
                     task,
+                    description=f"{p.name}: {phase_of(t_s)}",
                     completed=t_s,
-                    sim=f"{t_s:6.2f}/{duration_s:.2f} s",
+                    sim=f"{t_s:6.2f} s of {planned}",
                     live=f"link {link_deg:+7.3f} deg  force {force_n:+6.2f} N",
                 )
 
@@ -129,7 +133,81 @@ def run(
         raise DeviceError(f"run {result.status}: {result.reason}; samples kept in {result.path}")
     if result.reason and not quiet:
         Console(stderr=True, highlight=False).print(f"note: {result.reason}", markup=False)
+    if not quiet:
+        _print_summary(result, loaded, err)
     console.print(f"{result.path}", markup=False)
+
+
+def _short(text: str, width: int = 40) -> str:
+    return text if len(text) <= width else text[: width - 1].rsplit(" ", 1)[0] + "…"
+
+
+def _phases(loaded):
+    """t_s -> the name of the schedule's segment under way (its first clause, kept short)."""
+    import bisect
+
+    schedule = loaded.schedule
+    starts = [schedule.seconds(s.start_tick) for s in schedule.segments]
+    names = [_short(s.what.split(";")[0].split(":")[0]) for s in schedule.segments]
+
+    def phase_of(t_s: float) -> str:
+        return names[max(bisect.bisect_right(starts, t_s) - 1, 0)] if names else ""
+
+    return phase_of
+
+
+# how many results the closing summary shows: those the protocol limits, then the paper's
+SUMMARY_RESULTS = 4
+
+
+def _print_summary(result, loaded, err: Console) -> None:
+    """The run in a few lines: how it ended, a quick analysis's headline results and verdicts (not
+    saved: `analyze` writes the analysis), and the commands to type next. On stderr, so that
+    stdout stays the run file's path for scripts."""
+    from ..analyze import analyze_run, overall_outcome
+    from ..errors import CoactError
+    from ..formatting import fmt_number
+    from ..storage import read_run
+    from ._render import OUTCOME_STYLE
+
+    p = loaded.model
+    planned_s = loaded.schedule.duration_s
+    ended = f"{result.duration_s:.2f} s" + (
+        f" of {planned_s:.2f} s planned" if result.duration_s < planned_s - 1e-9 else ""
+    )
+    err.print(
+        f"[bold]{p.name}[/]: {result.status}, {ended}, {result.samples} samples at {p.sample_hz:g} Hz",
+        highlight=False,
+    )
+    try:
+        analysis = analyze_run(read_run(result.path, with_truth=False))
+    except (CoactError, ValueError) as exc:
+        err.print(f"quick analysis: not possible ({exc})", markup=False)
+        analysis = None
+    if analysis is not None:
+        specs = {s.name: s for s in loaded.kind.results}
+        numeric = {n: r for n, r in analysis.results.items() if isinstance(r.value, (int, float))}
+        chosen = [n for n in analysis.verdicts if n in numeric]
+        chosen += [n for n, s in specs.items() if s.paper is not None and n in numeric and n not in chosen]
+        chosen += [n for n in numeric if n not in chosen]
+        for name in chosen[:SUMMARY_RESULTS]:
+            r, verdict = numeric[name], analysis.verdicts.get(name)
+            judged = ""
+            if verdict is not None:
+                style = OUTCOME_STYLE[verdict.outcome]
+                bounds = " ".join(f"{k} {fmt_number(v)}" for k, v in verdict.limit.items() if v is not None)
+                judged = f"  [{style}]{verdict.outcome.upper()}[/] ({bounds})"
+            err.print(f"  {name} = {fmt_number(r.value)} {r.unit}".rstrip() + judged, highlight=False)
+        if analysis.verdicts:
+            outcome = overall_outcome({n: {"outcome": v.outcome} for n, v in analysis.verdicts.items()}, result.status)
+            err.print(
+                f"  verdict: [{OUTCOME_STYLE[outcome]}]{outcome.upper()}[/] on {len(analysis.verdicts)} limit(s)",
+                highlight=False,
+            )
+    err.print(
+        f"next: coactbench analyze {result.path}   (judges it and writes its .analysis.json), then coactbench report",
+        markup=False,
+    )
 
 
 def _run_sweep(

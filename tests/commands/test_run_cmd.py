@@ -245,3 +245,32 @@ def test_a_real_rig_says_at_validate_and_dry_run_what_its_links_carry(tmp_path, 
     assert "links carry" not in capsys.readouterr().out
     assert main(["protocol", "validate", str(step)]) == 0  # the built-in rig has no ports: nothing to say
     assert "links carry" not in capsys.readouterr().out
+
+
+def test_a_run_ends_with_a_summary_and_the_next_command(tmp_path, capsys):
+    """stderr: how it ended, the headline results with their verdicts, what to type next; stdout
+    stays the run file's path alone, for scripts. A sweep that stops at contact says so."""
+    assert main(["run", str(PROTOCOLS / "sweep.yaml"), "--out", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    (path,) = tmp_path.glob("*.h5")
+    assert captured.out == f"{path}\n"
+    err = captured.err
+    assert "clearance-sweep: complete, 41.07 s of 60.20 s planned, 41068 samples at 1000 Hz" in err
+    assert "  r_squared = 0.9884  PASS (min 0.95)" in err and "verdict: PASS on 1 limit(s)" in err
+    assert f"next: coactbench analyze {path}" in err and "then coactbench report" in err
+    assert not list(tmp_path.glob("*.analysis.json"))  # a quick look: the analysis is analyze's to write
+    assert main(["run", str(PROTOCOLS / "step.yaml"), "--out", str(tmp_path), "-q"]) == 0
+    assert capsys.readouterr().err == ""  # --quiet: nothing but the path
+
+
+def test_the_progress_bar_names_the_phase_under_way():
+    from coactbench.commands.run import _phases
+    from coactbench.protocol import load_protocol
+    from coactbench.rig import load_rig
+
+    loaded = load_protocol(PROTOCOLS / "step.yaml", load_rig(None).config)
+    phase_of = _phases(loaded)
+    first_step_s = loaded.schedule.seconds(loaded.schedule.segments[1].start_tick)
+    assert phase_of(0.0) == "settle" and phase_of(first_step_s - 0.001) == "settle"
+    assert phase_of(first_step_s) == "step to 0.5 deg, hold"
+    assert phase_of(loaded.schedule.duration_s) == "back to 0 deg, hold"
