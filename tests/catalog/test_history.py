@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from coactbench.catalog import Filters, index_paths, series
+from coactbench.catalog import Filters, find, index_paths, series
 from coactbench.cli import main
 
 from .conftest import write_run
@@ -87,6 +87,15 @@ def test_history_by_kind_with_and_without_type_run(catalog, db_url, tmp_path, ca
     assert code == 0 and "delay_s (s), 5 runs" in out and "internal error" not in err
     code, _, err = _history(db_url, tmp_path, capsys, "dc_gain", "--kind", "virtual_wall")
     assert code == 2 and "0 value(s) in the catalog for kind virtual_wall" in err
+
+
+def test_find_by_kind_and_result(catalog, db_url, tmp_path, capsys):
+    """The same filter in `catalog find`: a kind and a result together (one row per result, joined)."""
+    index_paths(catalog, _runs(tmp_path / "runs"))
+    assert [r["result_value"] for r in find(catalog, Filters(kind="step", result="dc_gain"))] == [0.5, 0.51, 0.52]
+    capsys.readouterr()
+    assert main(["catalog", "find", "--kind", "mls", "--result", "dc_gain", "--db", db_url, "--json"]) == 0
+    assert [e["result_value"] for e in json.loads(capsys.readouterr().out)["entries"]] == list(GAINS)
 
 
 def test_history_by_kind_over_calibrations(catalog, db_url, tmp_path, capsys):

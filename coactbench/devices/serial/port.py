@@ -119,7 +119,7 @@ def _lock_holders(proc: str, dev: int, ino: int) -> set[int]:
     `1: FLOCK  ADVISORY  WRITE 4242 00:1a:3 0 EOF` (major:minor in hex, the inode in decimal);
     a waiter's line (`1: -> FLOCK ...`) holds nothing."""
     try:
-        with open(os.path.join(proc, "locks"), encoding="ascii", errors="replace") as f:
+        with open(os.path.join(proc, "locks"), encoding="utf-8", errors="replace") as f:
             lines = f.read().splitlines()
     except OSError:
         return set()

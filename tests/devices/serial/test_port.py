@@ -147,3 +147,61 @@ def test_proc_locks_lines_are_read_as_the_kernel_writes_them(tmp_path, pty_path)
 def test_a_missing_port_keeps_the_systems_reason():
     with pytest.raises(DeviceError, match=r"^USM board: cannot open /nonexistent/tty at 115200 baud \(\[Errno 2\]"):
         SerialPort("/nonexistent/tty", 115200, "USM board")
+
+
+# a child (root) that opens the port and sets TIOCEXCL on it: other opens fail with EBUSY unless privileged
+EXCL = """
+import fcntl, sys, termios
+f = open(sys.argv[1], "rb", buffering=0)
+fcntl.ioctl(f.fileno(), termios.TIOCEXCL)
+print("holding", flush=True)
+sys.stdin.read()
+"""
+# opens the port as an unprivileged user: the holder's /proc/PID/fd is not readable to it
+AS_USER = """
+import os, sys
+from coactbench.devices.serial.port import SerialPort
+from coactbench.errors import DeviceError
+path, uid, gid = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+os.setgroups([])
+os.setgid(gid)
+os.setuid(uid)
+try:
+    SerialPort(path, 115200, "USM board")
+except DeviceError as exc:
+    print(exc)
+else:
+    print("opened")
+"""
+
+
+def test_a_tty_held_exclusively_by_a_process_this_user_cannot_see(pty_path):
+    """TIOCEXCL (EBUSY for everyone but root), the holder another user's: in use, and who is not known."""
+    import pwd
+
+    if os.geteuid() != 0:
+        pytest.skip("needs root: to give the pty to an unprivileged user and run the open as that user")
+    try:
+        user = pwd.getpwnam("nobody")
+    except KeyError:
+        pytest.skip("no `nobody` user to open the port as")
+    os.chown(pty_path, user.pw_uid, user.pw_gid)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", EXCL, pty_path], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "holding"
+        args = [pty_path, str(user.pw_uid), str(user.pw_gid)]
+        out = subprocess.run([sys.executable, "-c", AS_USER, *args], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip() == (
+            f"USM board: cannot open {pty_path} at 115200 baud (the port is in use by another program, which this "
+            f"user cannot see; close the program that has it open (`fuser -v PORT` as root names it))"
+        )
+        # root sees it: the holder has the port open (no lock to go by)
+        assert port_holders(pty_path) == [(holder.pid, Path(f"/proc/{holder.pid}/comm").read_text().strip())]
+    finally:
+        assert holder.stdin is not None
+        holder.stdin.close()
+        holder.wait(timeout=60)
+        holder.stdout.close()
