@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,11 +89,15 @@ def physics_problems(model: CommonProtocol, rig: RigConfig, doc: LoadedYaml) -> 
     def at(path: tuple, text: str) -> str:
         return f"{doc.source}:{doc.line_of(path)}: {dotted(path)}: {text}"
 
-    duration_s = kind.duration_s(model)
+    try:
+        duration_s = kind.duration_s(model)
+    except (OverflowError, ValueError):  # a speed of 1e-320 deg/s: a duration no schedule can count
+        duration_s = math.inf
     if not duration_s <= MAX_RUN_S:
         # the one problem that has no single field: every duration key adds to it
+        lasts = f"{duration_s / 3600:.3g} h" if math.isfinite(duration_s) else "for ever (a rate or speed near zero)"
         return [
-            f"{doc.source}:1: (duration): the run would last {duration_s / 3600:.3g} h; a run may last at most "
+            f"{doc.source}:1: (duration): the run would last {lasts}; a run may last at most "
             f"{MAX_RUN_S / 3600:g} h (split it into several runs)"
         ], []
     errors = _common_problems(model, kind, rig, at)

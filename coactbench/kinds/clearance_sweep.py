@@ -49,6 +49,9 @@ class AmplitudeRange(StrictModel):
 
     @model_validator(mode="after")
     def _not_too_many(self) -> AmplitudeRange:
+        spans = (self.stop - self.start) / self.step  # infinite for a step of 1e-320: no count to take
+        if not spans < 1e15:
+            raise ValueError(f"makes more than 1e15 amplitudes; at most {MAX_AMPLITUDES} (take a larger step)")
         if self.count > MAX_AMPLITUDES:
             raise ValueError(f"makes {self.count} amplitudes; at most {MAX_AMPLITUDES} (take a larger step)")
         return self

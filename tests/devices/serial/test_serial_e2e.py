@@ -414,7 +414,10 @@ def test_the_operator_is_told_what_to_do(make_emulator, tmp_path):
         timeout=60,
     )
     assert proc.returncode == 0, proc.stderr
-    assert proc.stderr.splitlines() == ["operator: Take the link off; the constraint moves on its own."]
+    lines = proc.stderr.splitlines()
+    # the briefing first, then the run's closing summary and nothing else
+    assert lines[0] == "operator: Take the link off; the constraint moves on its own."
+    assert lines[1].startswith("step-short: complete") and lines[-1].startswith(f"next: coactbench analyze {out}")
     assert read_run(out).status == "complete"
 
 
