@@ -329,3 +329,15 @@ def test_show_bad_protocol(capsys):
     captured = capsys.readouterr()
     assert captured.out == ""
     assert len(captured.err.splitlines()) == 3
+
+
+def test_show_json_is_strict_json_for_every_example(capsys):
+    """No NaN or Infinity tokens: a figure that is not finite is null (Python's json would write NaN)."""
+    import json
+
+    def refuse(token):
+        raise AssertionError(f"{token} in protocol show --json")
+
+    for path in sorted(EXAMPLES.glob("*.yaml")):
+        assert main(["protocol", "show", str(path), "--json"]) == 0
+        json.loads(capsys.readouterr().out, parse_constant=refuse)
