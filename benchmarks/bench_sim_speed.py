@@ -11,7 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from coactbench.devices.sim.devices import build_sim_rig
+from coactbench.backends import open_devices
 from coactbench.protocol import load_protocol
 from coactbench.rig import load_rig, rig_from_text
 from coactbench.runner import run_protocol
@@ -30,9 +30,9 @@ def main() -> None:
     print(f"{'protocol':10s} {'simulated s':>12s} {'wall s':>8s} {'x real time':>12s}")
     total_sim = total_wall = 0.0
     with tempfile.TemporaryDirectory() as folder:
-        for name in ("step", "mls", "free", "sweep", "wall"):
+        for name in ("step", "mls", "free", "sweep", "wall", "multisine"):
             loaded = load_protocol(PROTOCOLS / f"{name}.yaml", rig.config)
-            devices = build_sim_rig(rig.config, loaded.model, seed=0)
+            devices = open_devices("sim", rig, loaded.model, 0)
             start = time.perf_counter()
             result = run_protocol(loaded, rig, devices, Path(folder) / f"{name}.h5", seed=0)
             wall = time.perf_counter() - start

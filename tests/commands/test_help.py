@@ -65,6 +65,8 @@ def test_device_lists_its_choices_and_refuses_others(capsys):
 
 
 def test_completion_is_on(capsys):
-    assert main(["--show-completion", "bash"]) == 0
-    script = capsys.readouterr().out
+    code = main(["--show-completion", "bash"])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    script = captured.out
     assert "_coactbench_completion" in script and "complete " in script
