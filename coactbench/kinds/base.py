@@ -338,6 +338,11 @@ class Kind:
         """The runs a sweep protocol expands into (each its own seeded run), or None: one run."""
         return None
 
+    def predict_sweep(self, model: Any, rig: RigConfig) -> Any:
+        """A sweep's model side, which needs no run (picklable): a pool computes it beside the points
+        and hands it to analyze_sweep; None when the kind predicts nothing."""
+        return None
+
     def control(self, model: Any, rig: RigConfig, schedule: Schedule) -> ControlLaw:
         """The law for the whole run; excitation kinds play the schedule's setpoints."""
         return PlaySetpoints(schedule, model.settle_ticks)

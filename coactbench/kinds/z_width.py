@@ -422,8 +422,13 @@ class ZWidth(Kind):
     def analyze(self, run, model: ZWidthProtocol, rig) -> Analyzed:
         return analyze_point(run, model, rig)
 
-    def analyze_sweep(self, model: ZWidthProtocol, rig, points: list[dict[str, Any]]) -> Analyzed:
-        return sweep_analysis(model, rig, points)
+    def predict_sweep(self, model: ZWidthProtocol, rig) -> SweepPrediction:
+        return predict(model, rig)
+
+    def analyze_sweep(
+        self, model: ZWidthProtocol, rig, points: list[dict[str, Any]], prediction: SweepPrediction | None = None
+    ) -> Analyzed:
+        return sweep_analysis(model, rig, points, prediction)
 
     def figures(self, ctx, prefix):
         """The sweep's Z-width map, drawn once per sweep: with the report's run of the sweep's first point."""
@@ -445,26 +450,41 @@ def _value(point: dict[str, Any], name: str) -> Any:
     return entry.get("value") if isinstance(entry, dict) else None
 
 
-def predicted_points(model: ZWidthProtocol, rig: Any) -> dict[int, Any]:
-    """The model's verdict (poles) at every admittance point of the grid, by index."""
-    from ..analysis.zwidth import closed_loop_poles, poles_verdict
+@dataclass(frozen=True)
+class SweepPrediction:
+    """The model's side of a sweep, which needs no measurement: the verdict (poles) at every admittance
+    point, by index, and the predicted boundary per (grip, B). A pool computes it beside the points."""
+
+    points: dict[int, Any]
+    boundaries: dict[tuple[str, float], Any]
+
+
+def predict(model: ZWidthProtocol, rig: Any) -> SweepPrediction:
+    """The sampled-data loop's poles over the grid, and K_min(B) per grip (python-control, a few seconds)."""
+    from ..analysis.zwidth import closed_loop_poles, poles_verdict, predicted_boundary
 
     loop = loop_model(model, rig)
-    out = {}
+    points = {}
     for p in model.grid():
         if p.stiffness_n_per_mm is not None:
             poles = closed_loop_poles(loop, hand_model(model.grips[p.grip]), p.stiffness_n_per_mm, p.damping_n_s_per_m)
-            out[p.index] = poles_verdict(poles, loop.command_period_s)
-    return out
-
-
-def boundaries(model: ZWidthProtocol, rig: Any, points: list[dict[str, Any]], loop: Any = None) -> list[dict[str, Any]]:
-    """Per grip and damping: the measured boundary (bracketing grid points) and the predicted K_min."""
-    from ..analysis.zwidth import grid_boundary, predicted_boundary
-
-    loop = loop if loop is not None else loop_model(model, rig)
+            points[p.index] = poles_verdict(poles, loop.command_period_s)
     ks = model.stiffness_n_per_mm
     k_range = (ks[0] / 8.0, ks[-1] * 8.0)
+    bounds = {
+        (grip, b): predicted_boundary(loop, hand_model(model.grips[grip]), b, k_range)
+        for grip in model.grips
+        for b in model.damping_n_s_per_m
+    }
+    return SweepPrediction(points, bounds)
+
+
+def boundaries(
+    model: ZWidthProtocol, points: list[dict[str, Any]], prediction: SweepPrediction
+) -> list[dict[str, Any]]:
+    """Per grip and damping: the measured boundary (bracketing grid points) and the predicted K_min."""
+    from ..analysis.zwidth import grid_boundary
+
     rows = []
     for grip in model.grips:
         for b in model.damping_n_s_per_m:
@@ -483,8 +503,7 @@ def boundaries(model: ZWidthProtocol, rig: Any, points: list[dict[str, Any]], lo
                 [bool(_value(p, "stable")) for p in line],
                 [_value(p, "oscillation_frequency_hz") for p in line],
             )
-            predicted = predicted_boundary(loop, hand_model(model.grips[grip]), b, k_range)
-            rows.append(_boundary_row(grip, measured, predicted))
+            rows.append(_boundary_row(grip, measured, prediction.boundaries[(grip, b)]))
     return rows
 
 
@@ -513,9 +532,15 @@ def _boundary_row(grip: str, measured: Any, predicted: Any) -> dict[str, Any]:
     }
 
 
-def sweep_analysis(model: ZWidthProtocol, rig: Any, points: list[dict[str, Any]]) -> Analyzed:
-    """The Z-width map from the points' own results: boundaries measured and predicted, their agreement."""
-    predicted = predicted_points(model, rig)
+def sweep_analysis(
+    model: ZWidthProtocol, rig: Any, points: list[dict[str, Any]], prediction: SweepPrediction | None = None
+) -> Analyzed:
+    """The Z-width map from the points' own results: boundaries measured and predicted, their agreement.
+
+    `prediction` is predict(model, rig) made beforehand (by a pool, beside the points), or None to make it now.
+    """
+    prediction = prediction if prediction is not None else predict(model, rig)
+    predicted = prediction.points
     done = [p for p in points if _value(p, "stable") is not None]
     warnings = [f"point {p['index']} ({p['label']}) has no result: {p.get('status')}" for p in points if p not in done]
     table = []
@@ -537,7 +562,7 @@ def sweep_analysis(model: ZWidthProtocol, rig: Any, points: list[dict[str, Any]]
                 "predicted_growth_per_s": None if v is None else v.growth_per_s,
             }
         )
-    rows = boundaries(model, rig, done)
+    rows = boundaries(model, done, prediction)
     admittance = [t for t in table if t["stiffness_n_per_mm"] is not None and t["stable"] is not None]
     stable_k = [t["stiffness_n_per_mm"] for t in admittance if t["stable"]]
     agreements = [abs(r["agreement_percent"]) for r in rows if r["agreement_percent"] is not None]
