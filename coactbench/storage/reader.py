@@ -43,6 +43,7 @@ from .layout import (
     RECORDER,
     STATE_BYTES,
     STATE_SLOTS,
+    STATUSES,
     aligned_offset,
     channel_unit,
     value_key,
@@ -121,7 +122,18 @@ def open_run_file(path: Path | str) -> h5py.File:
                 return h5py.File(path, "r", swmr=True)
             except OSError:
                 pass
-        raise InputError(f"{path}: not a readable HDF5 file ({str(exc).split('(')[0].strip()})") from None
+        raise InputError(f"{path}: not a readable HDF5 file ({_hdf5_reason(exc)})") from None
+
+
+def _hdf5_reason(exc: BaseException) -> str:
+    """HDF5's reason for refusing a file, in words: a truncated file says how much of it is there."""
+    text = exc.args[0] if exc.args and isinstance(exc.args[0], str) else str(exc)  # a KeyError's text unquoted
+    cut = re.search(r"truncated file: eof = (\d+), sblock->base_addr = \d+, stored_eof = (\d+)", text)
+    if cut:
+        return f"truncated: it holds {int(cut.group(1))} bytes of the {int(cut.group(2))} its header records"
+    inner = re.search(r"\(([^()]*)\)\s*$", text)
+    head = text.split("(")[0].strip()
+    return f"{head}: {inner.group(1)}" if inner and inner.group(1) else head or exc.__class__.__name__
 
 
 @dataclass(frozen=True)
@@ -173,12 +185,79 @@ def durable_record(f: h5py.File) -> DurableRecord | None:
     return DurableRecord(max(rows, 0), max(event_rows, 0), attrs, events)
 
 
+# root attributes every writer has recorded since format 1 (the runner's and the importer's alike)
+REQUIRED_TEXT = ("run_id", "kind", "name", "status", "samples_sha256")
+# the rates, when there (every run and import records them), are positive numbers
+RATES = ("sample_hz", "command_hz")
+# optional root attributes read as numbers: name -> how many (0: one number)
+NUMBERS = {
+    "seed": 0,
+    "tare_samples": 0,
+    "tare_window_s": 0,
+    "tare_drift_n": 0,
+    "tare_mean_n": 3,
+    "tare_sd_n": 3,
+    "tare_after_mean_n": 3,
+    "tare_after_sd_n": 3,
+}
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _root_attrs(f: Any, path: Path) -> dict[str, Any]:
-    attrs = {k: attr_value(v) for k, v in f.attrs.items()}
+    """The root attributes, each one the reader relies on checked: a damaged file is an InputError naming it."""
+    try:
+        attrs = {k: attr_value(v) for k, v in f.attrs.items()}
+    except (OSError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: its root attributes do not read ({_hdf5_reason(exc)})") from None
     if attrs.get("format") != FORMAT:
         raise InputError(f"{path}: not a coactbench run file (root attribute format is {attrs.get('format')!r})")
-    if int(attrs.get("format_version", 0)) > FORMAT_VERSION:
-        raise InputError(f"{path}: run file format_version {attrs['format_version']} is newer than this software reads")
+    version = attrs.get("format_version")
+    if version is None:
+        raise InputError(f"{path}: damaged run file: the root attribute format_version is missing")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise InputError(f"{path}: damaged run file: the root attribute format_version is {version!r}, not 1 or 2")
+    if version > FORMAT_VERSION:
+        raise InputError(f"{path}: run file format_version {version} is newer than this software reads")
+    missing = [k for k in REQUIRED_TEXT if k not in attrs]
+    if missing:
+        raise InputError(
+            f"{path}: damaged run file: the root attribute{'s' if len(missing) > 1 else ''} "
+            f"{', '.join(missing)} {'are' if len(missing) > 1 else 'is'} missing"
+        )
+    for key in REQUIRED_TEXT:
+        if not isinstance(attrs[key], str):
+            raise InputError(f"{path}: damaged run file: the root attribute {key} is {attrs[key]!r}, not text")
+    if attrs["status"] not in STATUSES:
+        raise InputError(
+            f"{path}: damaged run file: the root attribute status is {attrs['status']!r}, "
+            f"not one of {', '.join(STATUSES)}"
+        )
+    if attrs["status"] != "running" and not attrs["samples_sha256"]:
+        raise InputError(
+            f"{path}: damaged run file: the root attribute samples_sha256 is empty, "
+            f"but a run that is {attrs['status']} records it"
+        )
+    for key in RATES:
+        value = attrs.get(key, 1.0)
+        if not _is_number(value) or not math.isfinite(value) or value <= 0:
+            raise InputError(
+                f"{path}: damaged run file: the root attribute {key} is {value!r}, not a positive number of Hz"
+            )
+    for key, count in NUMBERS.items():
+        if key not in attrs:
+            continue
+        value = attrs[key]
+        ok = (
+            _is_number(value)
+            if count == 0
+            else isinstance(value, list) and len(value) == count and all(_is_number(v) for v in value)
+        )
+        if not ok:
+            what = "a number" if count == 0 else f"{count} numbers"
+            raise InputError(f"{path}: damaged run file: the root attribute {key} is {value!r}, not {what}")
     return attrs
 
 
@@ -192,58 +271,124 @@ def read_attrs(path: Path | str) -> dict[str, Any]:
 
 
 def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
-    """Read a whole run file; a foreign or damaged file is an InputError naming it."""
+    """Read a whole run file; a foreign or damaged file is an InputError naming it and what is wrong.
+
+    Damage the reader meets (a root attribute, a group or a channel missing, a channel of the
+    wrong shape, type or length, a part HDF5 cannot read) is one sentence naming the file and
+    the part, never an exception from h5py or numpy.
+    """
     path = Path(path)
     with open_run_file(path) as f:
         attrs = _root_attrs(f, path)
-        if "samples" not in f:
-            raise InputError(f"{path}: run file has no /samples group")
-        # a file its writer finished says so at the root; one it did not, in the durable record
-        record = durable_record(f) if attrs.get("status") == "running" else None
-        if record is not None:
-            attrs.update(record.attrs)
-        g = f["samples"]
-        samples, units = {}, {}
-        for name, _dtype, _shape, unit in CHANNELS:
-            if name not in g:
-                raise InputError(f"{path}: /samples/{name} is missing")
-            samples[name] = g[name][...]
-            units[name] = _text(g[name].attrs.get("units", unit))
-        extent = min(v.shape[0] for v in samples.values())  # a killed writer may leave channels uneven
-        # rows past the committed count are fill values HDF5 put in the grown extent, never data
-        n = min(extent, record.rows) if record is not None else extent
-        samples = {k: v[:n] for k, v in samples.items()}
-        truth = {}
-        if with_truth and "truth" in f:
-            for name, ds in f["truth"].items():
-                truth[name] = ds[:n]
-                units["truth/" + name] = _text(ds.attrs.get("units", ""))
-        events = read_events(f["events"], record.event_rows if record is not None else None) if "events" in f else []
-        if record is not None:
-            events += record.events  # recorded after the table could take no more (a full disk)
-        return RunData(
-            path=path,
-            attrs=attrs,
-            protocol_yaml=_text(f["protocol"].attrs.get("yaml", "")),
-            rig_yaml=_text(f["rig"].attrs.get("yaml", "")),
-            samples=samples,
-            units=units,
-            events=events,
-            truth=truth,
-            interrupted=attrs.get("status") == "running",
-            left_open=bool(f.swmr_mode),
-            unwritten_rows=max(extent - n, 0),
-            final_form=record is None and attrs.get("status") != "running",
-        )
+        try:
+            return _read_body(f, path, attrs, with_truth)
+        except (OSError, KeyError, RuntimeError) as exc:  # HDF5 could not read a part the checks let through
+            raise InputError(f"{path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
 
 
-def read_events(ds: h5py.Dataset, committed: int | None = None) -> list[Event]:
+def _group(f: h5py.File, path: Path, name: str, what: str) -> h5py.Group:
+    if name not in f:
+        raise InputError(f"{path}: damaged run file: /{name} ({what}) is missing")
+    g = f[name]
+    if not isinstance(g, h5py.Group):
+        raise InputError(f"{path}: damaged run file: /{name} ({what}) is a dataset, not a group")
+    return g
+
+
+def _yaml_text(f: h5py.File, path: Path, name: str, what: str) -> str:
+    g = _group(f, path, name, what)
+    if "yaml" not in g.attrs:
+        raise InputError(f"{path}: damaged run file: /{name} has no yaml attribute ({what})")
+    value = g.attrs["yaml"]
+    if not isinstance(value, (bytes, str)):
+        raise InputError(f"{path}: damaged run file: /{name}'s yaml attribute is not text ({what})")
+    return _text(value)
+
+
+def _channel(g: h5py.Group, path: Path, where: str, name: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A channel's data, checked against the layout: a dataset, one row per sample of its per-row shape, numbers."""
+    if name not in g:
+        raise InputError(f"{path}: damaged run file: {where}/{name} is missing")
+    ds = g[name]
+    if not isinstance(ds, h5py.Dataset):
+        raise InputError(f"{path}: damaged run file: {where}/{name} is a group, not a dataset")
+    want = np.dtype(dtype)
+    family = np.integer if want.kind in "iu" else np.floating
+    if not np.issubdtype(ds.dtype, family):
+        expected = "whole numbers" if family is np.integer else "floating-point numbers"
+        raise InputError(f"{path}: damaged run file: {where}/{name} holds {ds.dtype}, not {expected}")
+    if ds.ndim != 1 + len(shape) or tuple(ds.shape[1:]) != shape:
+        rows = "(n,)" if not shape else f"(n, {', '.join(map(str, shape))})"
+        raise InputError(f"{path}: damaged run file: {where}/{name} has shape {ds.shape}, not {rows}")
+    return ds[...]
+
+
+def _read_body(f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool) -> RunData:
+    protocol_yaml = _yaml_text(f, path, "protocol", "the protocol the run was made from")
+    rig_yaml = _yaml_text(f, path, "rig", "the rig the run was made on")
+    g = _group(f, path, "samples", "the sample channels")
+    # a file its writer finished says so at the root; one it did not, in the durable record
+    finished = attrs.get("status") != "running"
+    record = None if finished else durable_record(f)
+    if record is not None:
+        attrs.update(record.attrs)
+    samples, units = {}, {}
+    for name, dtype, shape, unit in CHANNELS:
+        samples[name] = _channel(g, path, "/samples", name, dtype, shape)
+        units[name] = _text(g[name].attrs.get("units", unit))
+    lengths = {k: v.shape[0] for k, v in samples.items()}
+    extent = min(lengths.values())  # a killed writer may leave channels uneven
+    if finished and len(set(lengths.values())) > 1:
+        # a writer that finished wrote every channel whole: uneven channels are damage, not a kill
+        uneven = ", ".join(f"{k} {v}" for k, v in lengths.items())
+        raise InputError(f"{path}: damaged run file: its channels hold different numbers of samples ({uneven})")
+    # rows past the committed count are fill values HDF5 put in the grown extent, never data
+    n = min(extent, record.rows) if record is not None else extent
+    samples = {k: v[:n] for k, v in samples.items()}
+    truth = {}
+    if with_truth and "truth" in f:
+        tg = _group(f, path, "truth", "the simulator's noise-free states")
+        for name in tg:
+            values = _channel(tg, path, "/truth", name, "<f8", ())
+            if finished and values.shape[0] < n:
+                raise InputError(
+                    f"{path}: damaged run file: /truth/{name} holds {values.shape[0]} rows, the samples {n}"
+                )
+            truth[name] = values[:n]
+            units["truth/" + name] = _text(tg[name].attrs.get("units", ""))
+    if "events" not in f:
+        raise InputError(f"{path}: damaged run file: /events (the run's events) is missing")
+    events = read_events(f["events"], record.event_rows if record is not None else None, path=path)
+    if record is not None:
+        events += record.events  # recorded after the table could take no more (a full disk)
+    return RunData(
+        path=path,
+        attrs=attrs,
+        protocol_yaml=protocol_yaml,
+        rig_yaml=rig_yaml,
+        samples=samples,
+        units=units,
+        events=events,
+        truth=truth,
+        interrupted=attrs.get("status") == "running",
+        left_open=bool(f.swmr_mode),
+        unwritten_rows=max(extent - n, 0),
+        final_form=record is None and attrs.get("status") != "running",
+    )
+
+
+def read_events(ds: Any, committed: int | None = None, *, path: Path | str = "") -> list[Event]:
     """The events of an /events table: coded as stored (format 2), or derived from the messages (format 1).
 
     `committed`: the rows the durable record says are whole; the rest of the extent is left out.
+    A table that is not one (no t, level and message columns, not one row per event) is an InputError.
     """
+    names = (getattr(ds, "dtype", None) is not None and ds.dtype.names) or ()
+    if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or not {"t", "level", "message"} <= set(names):
+        raise InputError(f"{path}: damaged run file: /events is not an events table (rows of t, level, message)")
+    if not np.issubdtype(ds.dtype["t"], np.number):
+        raise InputError(f"{path}: damaged run file: /events' t column holds {ds.dtype['t']}, not numbers")
     rows = ds[...] if committed is None else ds[: min(committed, ds.shape[0])]
-    names = rows.dtype.names or ()
     events: list[Event] = []
     for row in rows:
         t, level, message = float(row["t"]), _text(row["level"]), _text(row["message"])

@@ -223,3 +223,199 @@ def test_a_v1_wall_run_shows_analyses_and_reports_like_its_v2_original(tmp_path,
     assert old_doc["results"] == new_doc["results"] and old_doc["verdicts"] == new_doc["verdicts"]
     assert main(["report", str(old), "-o", str(tmp_path / "r.html")]) == 0
     assert (tmp_path / "r.html").stat().st_size > 0
+
+
+# ---- damaged files: one sentence naming the file and the part (issue 12, class 4) -------------------------------
+
+
+def _replace(group: str, name: str, data):
+    def damage(f):
+        del f[group][name]
+        f[group].create_dataset(name, data=data)
+
+    return damage
+
+
+def _truncate(name: str, rows: int):
+    def damage(f):
+        data = f["samples"][name][:rows]
+        del f["samples"][name]
+        f["samples"].create_dataset(name, data=data)
+
+    return damage
+
+
+def _swap_for_dataset(name: str):
+    def damage(f):
+        del f[name]
+        f.create_dataset(name, data=[1, 2, 3])
+
+    return damage
+
+
+def _set_attr(key: str, value):
+    def damage(f):
+        f.attrs[key] = value
+
+    return damage
+
+
+def _del_attr(key: str, where: str = "/"):
+    def damage(f):
+        del f[where].attrs[key]
+
+    return damage
+
+
+def _del(name: str):
+    def damage(f):
+        del f[name]
+
+    return damage
+
+
+N = 3200  # the step example's samples
+DAMAGES = {
+    # root attributes missing, or of the wrong type
+    "no run_id": (_del_attr("run_id"), "the root attribute run_id is missing"),
+    "no kind": (_del_attr("kind"), "the root attribute kind is missing"),
+    "no status": (_del_attr("status"), "the root attribute status is missing"),
+    "no samples_sha256": (_del_attr("samples_sha256"), "the root attribute samples_sha256 is missing"),
+    "no format_version": (_del_attr("format_version"), "the root attribute format_version is missing"),
+    "format_version text": (_set_attr("format_version", "two"), "format_version is 'two', not 1 or 2"),
+    "status a number": (_set_attr("status", 7), "the root attribute status is 7, not text"),
+    "status unknown": (_set_attr("status", "exploded"), "status is 'exploded', not one of running, complete"),
+    "empty hash of a finished run": (_set_attr("samples_sha256", ""), "samples_sha256 is empty, but a run that is"),
+    "sample_hz text": (_set_attr("sample_hz", "fast"), "sample_hz is 'fast', not a positive number of Hz"),
+    "command_hz zero": (_set_attr("command_hz", 0.0), "command_hz is 0.0, not a positive number of Hz"),
+    "sample_hz nan": (_set_attr("sample_hz", float("nan")), "sample_hz is nan, not a positive number of Hz"),
+    "tare text": (_set_attr("tare_mean_n", "x"), "tare_mean_n is 'x', not 3 numbers"),
+    "tare two numbers": (_set_attr("tare_sd_n", [0.1, 0.2]), "tare_sd_n is [0.1, 0.2], not 3 numbers"),
+    "seed text": (_set_attr("seed", "zero"), "the root attribute seed is 'zero', not a number"),
+    # groups
+    "no /protocol": (_del("protocol"), "/protocol (the protocol the run was made from) is missing"),
+    "no /rig": (_del("rig"), "/rig (the rig the run was made on) is missing"),
+    "no /samples": (_del("samples"), "/samples (the sample channels) is missing"),
+    "no /events": (_del("events"), "/events (the run's events) is missing"),
+    "/protocol a dataset": (
+        _swap_for_dataset("protocol"),
+        "/protocol (the protocol the run was made from) is a dataset",
+    ),
+    "/samples a dataset": (_swap_for_dataset("samples"), "/samples (the sample channels) is a dataset, not a group"),
+    "/protocol without yaml": (_del_attr("yaml", "protocol"), "/protocol has no yaml attribute"),
+    "/rig without yaml": (_del_attr("yaml", "rig"), "/rig has no yaml attribute"),
+    "/rig yaml a number": (lambda f: f["rig"].attrs.__setitem__("yaml", 5), "/rig's yaml attribute is not text"),
+    "/events of numbers": (_swap_for_dataset("events"), "/events is not an events table"),
+    "/events without message": (
+        lambda f: (f.__delitem__("events"), f.create_dataset("events", data=np.zeros(2, dtype=[("t", "<f8")]))),
+        "/events is not an events table",
+    ),
+    # channels
+    "no link": (_del("samples/link"), "/samples/link is missing"),
+    "link 2-D": (_replace("samples", "link", np.zeros((N, 2))), "/samples/link has shape (3200, 2), not (n,)"),
+    "force a vector": (_replace("samples", "force", np.zeros(N)), "/samples/force has shape (3200,), not (n, 3)"),
+    "force 4 columns": (_replace("samples", "force", np.zeros((N, 4))), "/samples/force has shape (3200, 4)"),
+    "link text": (_replace("samples", "link", np.array([b"x"] * N)), "/samples/link holds |S1, not floating-point"),
+    "t integers": (_replace("samples", "t", np.arange(N, dtype=np.int32)), "/samples/t holds int32, not floating"),
+    "mode floats": (_replace("samples", "mode", np.zeros(N)), "/samples/mode holds float64, not whole numbers"),
+    "link a group": (lambda f: (f["samples"].__delitem__("link"), f["samples"].create_group("link")), "is a group"),
+    "link truncated": (_truncate("link", 100), "its channels hold different numbers of samples (t 3200, command"),
+    "t truncated": (_truncate("t", 0), "t 0, command 3200"),
+    "truth truncated": (_replace("truth", "link", np.zeros(5)), "/truth/link holds 5 rows, the samples 3200"),
+    "truth text": (_replace("truth", "slip", np.array([b"no"] * N)), "/truth/slip holds |S2, not floating-point"),
+}
+
+
+@pytest.fixture
+def damaged(example_run, tmp_path):
+    """damaged(name) -> a copy of the step example with DAMAGES[name] done to it by h5py."""
+
+    def make(name: str) -> Path:
+        path = tmp_path / f"{name.replace(' ', '_').replace('/', '')}.h5"
+        shutil.copyfile(example_run("step"), path)
+        with h5py.File(path, "r+") as f:
+            DAMAGES[name][0](f)
+        return path
+
+    return make
+
+
+@pytest.mark.parametrize("name", DAMAGES)
+def test_every_structural_defect_is_an_input_error_naming_the_file_and_the_part(damaged, name):
+    path = damaged(name)
+    with pytest.raises(InputError) as caught:
+        read_run(path)
+    message = str(caught.value)
+    assert message.startswith(f"{path}: "), message
+    assert DAMAGES[name][1] in message, message
+    assert "\n" not in message
+
+
+def test_a_file_cut_short_on_disk_says_how_much_of_it_is_there(example_run, tmp_path):
+    path = tmp_path / "cut.h5"
+    data = example_run("step").read_bytes()
+    path.write_bytes(data[:20000])
+    with pytest.raises(InputError, match=rf"truncated: it holds 20000 bytes of the {len(data)} its header records"):
+        read_run(path)
+
+
+def test_metadata_hdf5_cannot_read_is_an_input_error(example_run, tmp_path):
+    """A dataset's object header overwritten: HDF5's own checksum error, as one sentence naming the file."""
+    path = tmp_path / "scribbled.h5"
+    shutil.copyfile(example_run("step"), path)
+    with h5py.File(path, "r") as f:
+        header = h5py.h5o.get_info(f["samples/link"].id).addr
+    with open(path, "r+b") as fh:
+        fh.seek(header + 8)
+        fh.write(b"\xff" * 40)
+    with pytest.raises(InputError, match=r"damaged run file: HDF5 cannot read it \(.*checksum"):
+        read_run(path)
+
+
+def test_optional_attributes_and_truth_may_be_absent(damaged, example_run, tmp_path):
+    """What a reader must not require: the NeXus view, the tares, the rates, the truth, the recorder."""
+    path = tmp_path / "lean.h5"
+    shutil.copyfile(example_run("step"), path)
+    with h5py.File(path, "r+") as f:
+        for key in ("tare_mean_n", "tare_sd_n", "tare_drift_n", "sample_hz", "command_hz", "default", "NX_class"):
+            del f.attrs[key]
+        for name in ("truth", "entry", "recorder"):
+            del f[name]
+    run = read_run(path)
+    assert run.n == N and run.truth == {}
+
+
+def test_a_killed_file_still_reads_cut_to_its_shortest_channel(tmp_path):
+    """Uneven channels are damage in a finished file, but what a killed writer leaves (status running)."""
+    path = tmp_path / "killed.h5"
+    w = RunWriter(path, attrs={"kind": "step", "name": "k"}, protocol_yaml="kind: step\n", rig_yaml="rig_id: x\n")
+    for k in range(20):
+        w.append(k / 1000, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0), 0, 0.0)
+    w.close("complete")
+    with h5py.File(path, "r+") as f:
+        f.attrs["status"], f.attrs["samples_sha256"] = "running", ""
+        del f["recorder"]
+        _truncate("link", 12)(f)
+    assert read_run(path).n == 12
+
+
+# show, analyze, report and export of a damaged file: one `error:` line, exit 2, no output file
+COMMAND_DAMAGES = ["no kind", "no /protocol", "no /rig", "link truncated", "force a vector", "tare text", "no /events"]
+
+
+@pytest.mark.parametrize("name", COMMAND_DAMAGES)
+@pytest.mark.parametrize("command", ["show", "analyze", "report", "export csv", "export mat", "export nexus"])
+def test_each_command_gives_one_error_line_for_a_damaged_file(damaged, tmp_path, capsys, name, command):
+    path = damaged(name)
+    out = tmp_path / "out"
+    args = {
+        "show": ["show", str(path)],
+        "analyze": ["analyze", str(path)],
+        "report": ["report", str(path), "-o", str(out)],
+    }.get(command) or ["export", str(path), "--format", command.split()[1], "-o", str(out)]
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {path}: damaged run file: "), captured.err
+    assert DAMAGES[name][1] in lines[0]
+    assert not out.exists() and not (path.parent / (path.stem + ".analysis.json")).exists()
