@@ -125,6 +125,12 @@ def _checked(
         raise InputError(f"{at('t', k)}: time does not increase ({t[k - 1]:g} s, then {t[k]:g} s)")
     step = float(np.median(dt, overwrite_input=True))
     del dt
+    low_hz, high_hz = _rate_bounds()
+    if not low_hz <= 1.0 / step <= high_hz:
+        raise InputError(
+            f"{at('t', 1)}: the samples are {step:g} s apart ({1.0 / step:g} Hz); a run is sampled at "
+            f"{low_hz:g} to {high_hz:g} Hz ({1.0 / high_hz:g} to {1.0 / low_hz:g} s apart): is t in seconds?"
+        )
     for start in range(0, t.size - 1, CHUNK_ROWS):
         dt = np.diff(t[start : start + CHUNK_ROWS + 1])
         uneven = np.nonzero(np.abs(dt - step) > 0.05 * step)[0]
@@ -140,6 +146,30 @@ def _checked(
         k, value = mode_wrong
         raise InputError(f"{at('mode', k)}: {value:g} is not a mode ({_MODES})")
     return ImportedData(int(t.size), float(t[0]), absent, ignored, 1.0 / step, sha256, blocks)
+
+
+def _rate_bounds() -> tuple[float, float]:
+    """The sample rates a protocol accepts (CommonProtocol.sample_hz's bounds), in Hz."""
+    from .kinds.base import CommonProtocol
+
+    low, high = 0.0, math.inf
+    for rule in CommonProtocol.model_fields["sample_hz"].metadata:
+        low = float(getattr(rule, "ge", low))
+        high = float(getattr(rule, "le", high))
+    return low, high
+
+
+def run_name(data_file: Path | str) -> str:
+    """A protocol name from a data file's name: lower-case ASCII letters, digits, - and _ (as the schema's
+    pattern asks), accents dropped (é -> e, ß -> ss), any other character a -; "imported" if no letter or
+    digit is left."""
+    import unicodedata
+
+    text = unicodedata.normalize("NFKD", Path(data_file).stem.casefold())
+    chars = "".join(
+        c if c.isascii() and (c.isalnum() or c in "-_") else "-" for c in text if not unicodedata.combining(c)
+    )
+    return chars[:64] if chars.strip("-_") else "imported"
 
 
 def _first_wrong_mode(mode: np.ndarray, offset: int = 0) -> tuple[int, float] | None:
@@ -449,7 +479,15 @@ def generated_protocol(kind: str, name: str, sample_hz: float, rig: Rig, source:
         settle_s=0.0,
     )
     data.pop("limits", None)
-    return protocol_from_text(yaml.safe_dump(data, sort_keys=False), rig.config, f"<protocol for {source}>")
+    try:
+        return protocol_from_text(yaml.safe_dump(data, sort_keys=False), rig.config, f"<protocol for {source}>")
+    except InputError as exc:  # the user wrote no protocol: say which one it is and how to give the right one
+        problems = getattr(exc, "problems", None) or str(exc).splitlines()
+        first = problems[0].split(": ", 1)[-1] if problems else str(exc)
+        raise InputError(
+            f"{source}: the {kind} example protocol does not fit data sampled at {sample_hz:g} Hz ({first}); "
+            f"give the protocol the data were taken with (--protocol PROTOCOL.yaml)"
+        ) from None
 
 
 def import_csv(
@@ -470,7 +508,7 @@ def import_csv(
     if out.exists():
         raise InputError(f"{out}: the run file already exists; run files are never overwritten")
     imported = read_data(csv_path, kind, mapping, rig.config.force_sensor.axis)
-    name = "".join(c if c.isalnum() or c in "-_" else "-" for c in Path(csv_path).stem.lower())[:64] or "imported"
+    name = run_name(csv_path)
     if protocol_path is not None:
         loaded = load_protocol(protocol_path, rig.config)
         if loaded.model.kind != kind:

@@ -371,3 +371,162 @@ def test_an_import_past_a_file_size_limit_is_one_line_exit_1_and_leaves_nothing(
         f"error: {out}: cannot write the run file (File too large); nothing was written"
     ]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["free.csv"]
+
+
+# ---- times that cannot be a run's, data that cannot be the kind, names (issue 12, classes 4 and 10) --------------
+
+
+def _canonical_csv(run, path) -> None:
+    s = run.samples
+    with path.open("w", encoding="utf-8") as f:
+        f.write("t,command,constraint,link,force_x,force_y,force_z\n")
+        for row in zip(s["t"], s["command"], s["constraint"], s["link"], *s["force"].T):
+            f.write(",".join(f"{v:.9g}" for v in row) + "\n")
+
+
+def _timed_csv(path, times, n: int = 200) -> None:
+    """A step-like CSV whose time column is `times(k)` (text), k = 0..n-1."""
+    with path.open("w", encoding="utf-8") as f:
+        f.write("t,command,constraint\n")
+        for k in range(n):
+            f.write(f"{times(k)},{8.0 if k >= 50 else 0.0},{7.5 if k >= 57 else 0.0}\n")
+
+
+@pytest.mark.parametrize(
+    "times, message",
+    [
+        (lambda k: repr(k * 1e8), "{p}:3: t: the samples are 1e+08 s apart (1e-08 Hz); a run is sampled at 1 to 20000"),
+        (lambda k: repr(k * 1e300), "{p}:3: t: the samples are 1e+300 s apart (1e-300 Hz)"),
+        (lambda k: repr(k * 1e-300), "{p}:3: t: the samples are 1e-300 s apart (1e+300 Hz)"),
+        (lambda k: repr(k * 2.0), "{p}:3: t: the samples are 2 s apart (0.5 Hz)"),
+        (lambda k: repr(k * 1e-5), "{p}:3: t: the samples are 1e-05 s apart (100000 Hz)"),
+        (
+            lambda k: repr(k),
+            "times.csv: the step example protocol does not fit data sampled at 1 Hz (hold_s: 0.3 s is not a whole number of command periods (1 s)",
+        ),
+        (lambda k: repr((k // 2) * 0.001), "{p}:3: t: time does not increase (0 s, then 0 s)"),
+        (lambda k: repr(0.001 * k if k != 120 else 0.05), "{p}:122: t: time does not increase (0.119 s, then 0.05 s)"),
+        (lambda k: repr(1.0 - 0.001 * k), "{p}:3: t: time does not increase (1 s, then 0.999 s)"),
+        (lambda k: "nan" if k == 7 else repr(0.001 * k), "{p}:9: t: 'nan' is not a finite number"),
+        (lambda k: "-inf" if k == 0 else repr(0.001 * k), "{p}:2: t: '-inf' is not a finite number"),
+        (lambda k: "" if k == 30 else repr(0.001 * k), "{p}:32: t: is empty"),
+    ],
+    ids=[
+        "1e8 s",
+        "1e300 s",
+        "1e-300 s",
+        "2 s",
+        "10 us",
+        "1 s",
+        "repeated",
+        "back",
+        "decreasing",
+        "nan",
+        "-inf",
+        "blank",
+    ],
+)
+def test_a_time_column_no_run_could_have_is_one_line_and_writes_nothing(tmp_path, capsys, times, message):
+    path = tmp_path / "times.csv"
+    _timed_csv(path, times)
+    out = tmp_path / "times.h5"
+    code = main(["import", str(path), "--kind", "step", "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith(f"error: {message.format(p=path)}"), err
+    assert len(err.splitlines()) == 1 and "internal error" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["times.csv"]
+
+
+def test_a_time_step_out_of_range_in_a_mat_file_names_its_variable(tmp_path, capsys):
+    from scipy import io
+
+    path = tmp_path / "slow.mat"
+    k = np.arange(100.0)
+    io.savemat(path, {"t": k * 1e8, "command": (k >= 30) * 8.0, "constraint": (k >= 35) * 7.5})
+    assert main(["import", str(path), "--kind", "step", "-o", str(tmp_path / "slow.h5")]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {path}: t[2]: the samples are 1e+08 s apart (1e-08 Hz)")
+
+
+@pytest.mark.parametrize(
+    "stem, name",
+    [
+        ("messung-größe", "messung-grosse"),
+        ("Ölmessung Été", "olmessung-ete"),
+        ("測定", "imported"),
+        ("проба_1", "-----_1"),
+        ("données (v2)", "donnees--v2-"),
+        ("plain-ascii_1", "plain-ascii_1"),
+        ("x" * 80, "x" * 64),
+    ],
+)
+def test_a_data_file_of_any_name_imports_without_a_protocol(example_run, tmp_path, capsys, stem, name):
+    path = tmp_path / f"{stem}.csv"
+    _canonical_csv(read_run(example_run("step")), path)
+    out = tmp_path / "named.h5"
+    assert main(["import", str(path), "--kind", "step", "-o", str(out)]) == 0, capsys.readouterr().err
+    run = read_run(out)
+    assert run.attrs["name"] == name and run.attrs["source_file"] == path.name
+
+
+def _analyse_as(tmp_path, capsys, csv_path, kind: str) -> tuple[int, str, str]:
+    out = tmp_path / f"as-{kind}.h5"
+    assert main(["import", str(csv_path), "--kind", kind, "-o", str(out)]) == 0
+    capsys.readouterr()
+    code = main(["analyze", str(out)])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def _assert_no_number_that_is_not_one(text: str) -> None:
+    import re
+
+    assert not re.search(r"\binf\b|\bnan\b|\d{20,}", text, re.IGNORECASE), text
+
+
+def test_a_step_record_imported_as_mls_is_refused_with_its_reason(example_run, tmp_path, capsys):
+    csv_path = tmp_path / "steps.csv"
+    _canonical_csv(read_run(example_run("step")), csv_path)
+    code, out, err = _analyse_as(tmp_path, capsys, csv_path, "mls")
+    assert code == 2 and out == ""
+    assert err.splitlines() == [
+        f"error: {tmp_path / 'as-mls.h5'}: cannot analyse it: the command takes 6 levels (0, 0.5, 1, 2, 4, 8 deg); "
+        "an MLS switches between two (+/- amplitude_deg, perhaps from a rest level): these data are not an MLS "
+        "record (import them as the kind they are)"
+    ]
+    assert not (tmp_path / "as-mls.analysis.json").exists()
+
+
+@pytest.mark.parametrize(
+    "command, constraint, reason",
+    [
+        # one step, held to the end: nothing switches in the validation half (its fit was -inf %)
+        (lambda k: 8.0 * (k >= 300), lambda k: 7.5 * (k >= 320), "the command is constant over the validation part"),
+        (lambda k: 8.0 * (k >= 2000), lambda k: 7.5 * (k >= 2020), "the command is constant over the estimation part"),
+        (lambda k: 8.0 * (k // 40 % 2), lambda k: 0.0, "the constraint does not move over the validation part"),
+    ],
+    ids=["held step", "late step", "no response"],
+)
+def test_records_that_cannot_be_an_mls_are_not_analysed(tmp_path, capsys, command, constraint, reason):
+    csv_path = tmp_path / "record.csv"
+    with csv_path.open("w") as f:
+        f.write("t,command,constraint\n")
+        for k in range(3000):
+            f.write(f"{k / 1000:.3f},{command(k):g},{constraint(k):g}\n")
+    code, out, err = _analyse_as(tmp_path, capsys, csv_path, "mls")
+    assert code == 2 and len(err.splitlines()) == 1 and reason in err, err
+    _assert_no_number_that_is_not_one(out + err)
+
+
+def test_an_mls_record_with_a_rest_level_still_analyses(example_run, tmp_path, capsys):
+    """Three levels (a rest, then +/- amplitude) are an MLS from another tool that records its settle as excitation."""
+    run = read_run(example_run("mls"))
+    csv_path = tmp_path / "mls.csv"
+    _canonical_csv(run, csv_path)
+    code, out, err = _analyse_as(tmp_path, capsys, csv_path, "mls")
+    assert code == 0, err
+    doc = json.loads((tmp_path / "as-mls.analysis.json").read_text())
+    assert 50 < doc["results"]["fit_percent"]["value"] <= 100
+    matrix = doc["results"]["parameter_correlation"]["value"]["matrix"]
+    assert all(-1.0 <= c <= 1.0 for row in matrix for c in row)
+    _assert_no_number_that_is_not_one(out + err)

@@ -497,7 +497,9 @@ def _uncertainty(names: list[str], values: np.ndarray, resid: np.ndarray, jac: n
     ci95 = {name: (float(v - t95 * s), float(v + t95 * s)) for name, v, s in zip(names, values, std)}
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(std, std)
-    return _Uncertainty(names, values, cov, t95, ci95, np.nan_to_num(corr))
+    # a near-singular covariance can give |r| past 1 (up to inf where a variance rounds to 0): a correlation is
+    # within [-1, 1], so such a pair is as correlated as it can be, never +1.8e308
+    return _Uncertainty(names, values, cov, t95, ci95, np.clip(np.nan_to_num(corr), -1.0, 1.0))
 
 
 def _correlation_warnings(names: list[str], corr: np.ndarray, n_poles: int, n_zeros: int) -> list[str]:

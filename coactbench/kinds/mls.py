@@ -223,6 +223,7 @@ class Mls(Kind):
         ts = 1.0 / float(model.sample_hz)
         span = excitation_span(run)
         u, y = s["command"][span], s["constraint"][span]
+        _check_mls_record(u, y, model.estimation_fraction)
         est = estimate_tf(
             u,
             y,
@@ -233,6 +234,11 @@ class Mls(Kind):
             delay_s=None if model.model.delay else 0.0,
             rest_deg=rest_level_deg(s["constraint"], span),
         )
+        for name in ("fit_percent", "fit_percent_estimation"):
+            if not math.isfinite(getattr(est, name)):  # never a result: a fit of -inf % says nothing
+                raise ValueError(
+                    f"the model's {name.replace('_', ' ')} is {getattr(est, name)} %: the record cannot be fitted"
+                )
         ci = est.ci95
         results = {
             "model": Result({"num": list(est.num), "den": list(est.den), "delay_s": est.delay_s}, ""),
@@ -354,6 +360,32 @@ class Mls(Kind):
             if residuals is not None:
                 out.append(residuals)
         return out
+
+
+def _check_mls_record(u: np.ndarray, y: np.ndarray, estimation_fraction: float) -> None:
+    """Refuse (ValueError, the reason) a record that cannot be an MLS: a command of more than two levels
+    (and a rest level), or one the estimation or the validation part holds constant, or an output that
+    does not move in the validation part (its fit would be -inf %)."""
+    levels = np.unique(u)
+    if levels.size > 3:
+        shown = ", ".join(f"{v:g}" for v in levels[:6]) + (", ..." if levels.size > 6 else "")
+        raise ValueError(
+            f"the command takes {levels.size} levels ({shown} deg); an MLS switches between two "
+            f"(+/- amplitude_deg, perhaps from a rest level): these data are not an MLS record "
+            f"(import them as the kind they are)"
+        )
+    n_est = int(round(estimation_fraction * u.size))
+    for part, what in ((slice(0, n_est), "estimation"), (slice(n_est, None), "validation")):
+        if u[part].size and np.ptp(u[part]) == 0:
+            raise ValueError(
+                f"the command is constant over the {what} part ({u[part].size} samples): an MLS switches "
+                f"throughout its record, so these data are not one"
+            )
+    if y[n_est:].size and np.ptp(y[n_est:]) == 0:
+        raise ValueError(
+            f"the constraint does not move over the validation part ({y[n_est:].size} samples): "
+            f"there is no response to check a model against"
+        )
 
 
 def excitation_span(run) -> slice:
