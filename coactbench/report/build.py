@@ -28,7 +28,15 @@ from ..analyze import analysis_is_current, overall_outcome, read_analysis_file, 
 from ..errors import InputError
 from ..formatting import fmt_number, model_text
 from ..kinds.base import PaperValue
-from ..storage import RunData, analysis_path, read_run, run_files_in, timing_stats, write_text_atomic
+from ..storage import (
+    RunData,
+    analysis_path,
+    os_error_reason,
+    read_run,
+    run_files_in,
+    timing_stats,
+    write_text_atomic,
+)
 from .plotting import FigureContext, FigureSvg, Table
 
 MAX_EVENTS = 200
@@ -557,7 +565,10 @@ def write_report(
             unique.append(Path(p))
     runs = [load_report_run(p, allow_modified) for p in unique]
     html = render_report(runs, created_utc=created_utc)
-    write_text_atomic(out_path, html)
+    try:
+        write_text_atomic(out_path, html)  # a temporary file beside it, renamed over it: all or nothing
+    except OSError as exc:
+        raise InputError(f"{out_path}: cannot write the report ({os_error_reason(exc)}); nothing was written") from None
     return ReportWritten(
         out_path,
         out_path.stat().st_size,

@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import pwd
+import resource
 import shutil
+import signal
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -124,3 +132,202 @@ def test_an_output_that_is_a_folder_is_a_one_line_error(step_copy, tmp_path, cap
     assert line == f"error: {folder}: is a folder; give the report's file name, e.g. {folder / 'report.html'}"
     assert list(folder.iterdir()) == []  # nothing written, no temporary file left
     assert not list(tmp_path.glob(".out.*"))
+
+
+# ---- a folder it cannot write to, a full disk (issue 12, class 4) -------------------------------------------------
+# one `error:` line naming the file and the system's reason, exit 2, and nothing left behind (the write is atomic:
+# a temporary file beside it, renamed over it). The helpers are shared with the export, import and calibration tests.
+
+CLI = [sys.executable, "-m", "coactbench.cli"]
+# runs a command once while privileged (so that every module it needs is loaded: the interpreter lives where an
+# unprivileged user may not read), then drops to that user and runs the command under test
+AS_USER = """
+import json, os, sys
+from coactbench.cli import main
+uid, gid, warm, args = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])
+if warm:
+    main(warm)
+os.setgroups([])
+os.setgid(gid)
+os.setuid(uid)
+assert os.geteuid() == uid
+print("--- unprivileged ---", flush=True)
+print("--- unprivileged ---", file=sys.stderr, flush=True)
+sys.exit(main(args))
+"""
+
+
+def cli_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k != "COACTBENCH_DB"}  # no catalog hook
+
+
+def run_unprivileged(args: list[str], warm: list[str] | None = None) -> subprocess.CompletedProcess:
+    """The command as a user a chmod'ed folder refuses: this user when not root, else `nobody` (skips without)."""
+    if os.geteuid() != 0:
+        return subprocess.run([*CLI, *args], capture_output=True, text=True, env=cli_env())
+    try:
+        user = pwd.getpwnam("nobody")
+    except KeyError:
+        pytest.skip("running as root and there is no `nobody` user to drop to: a chmod'ed folder checks nothing")
+    proc = subprocess.run(
+        [sys.executable, "-c", AS_USER, str(user.pw_uid), str(user.pw_gid), json.dumps(warm or []), json.dumps(args)],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+    )
+    assert "--- unprivileged ---" in proc.stderr, proc.stderr
+    after = [text.split("--- unprivileged ---\n", 1)[1] for text in (proc.stdout, proc.stderr)]
+    return subprocess.CompletedProcess(proc.args, proc.returncode, *after)
+
+
+@contextlib.contextmanager
+def shared_folder():
+    """A folder an unprivileged user can reach (pytest's own tmp folders are private to root)."""
+    folder = Path(tempfile.mkdtemp(prefix="coactbench-ro-"))
+    folder.chmod(0o755)
+    try:
+        yield folder
+    finally:
+        for p in folder.rglob("*"):
+            if p.is_dir():
+                p.chmod(0o755)
+        shutil.rmtree(folder)
+
+
+@contextlib.contextmanager
+def read_only(folder: Path):
+    """folder bind-mounted read-only over itself (root's writes fail too: EROFS); skips where it cannot be."""
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("a read-only bind mount needs root and mount(8); the chmod'ed folder test covers the rest")
+    if subprocess.run(["mount", "--bind", str(folder), str(folder)], capture_output=True).returncode != 0:
+        pytest.skip("mount --bind was refused here (no CAP_SYS_ADMIN?)")
+    try:
+        if subprocess.run(["mount", "-o", "remount,ro,bind", str(folder)], capture_output=True).returncode != 0:
+            pytest.skip("a read-only remount was refused here")
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+@contextlib.contextmanager
+def small_tmpfs(folder: Path, size: str = "4m"):
+    """A small tmpfs mounted on folder (a disk to fill for real); skips where it cannot be mounted."""
+    folder.mkdir(parents=True, exist_ok=True)
+    if (
+        os.geteuid() != 0
+        or shutil.which("mount") is None
+        or subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)], capture_output=True
+        ).returncode
+    ):
+        pytest.skip("mounting a small tmpfs needs root and mount(8); the file-size limit tests cover a full disk")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+def fill(folder: Path, leave: int = 0) -> None:
+    """Fill folder's file system, leaving about `leave` bytes free (whole pages)."""
+    free = shutil.disk_usage(folder).free
+    with open(folder / "filler", "wb") as f:
+        f.write(b"\0" * max(free - leave, 0))
+
+
+def small_files_only(limit: int):
+    """preexec_fn: a file-size limit (ulimit -f) of `limit` bytes, its writes failing with EFBIG instead of a kill."""
+
+    def preexec():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return preexec
+
+
+def leftovers(folder: Path, keep: tuple[str, ...] = ()) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name not in keep and p.name != "filler")
+
+
+def one_error(stderr: str, expected: str) -> None:
+    lines = [line for line in stderr.strip().splitlines() if line]
+    assert lines == [f"error: {expected}"], stderr
+
+
+@pytest.fixture()
+def analysed(tmp_path, example_run):
+    """analysed(folder) -> a copy of the step example in folder, with its analysis (as `report` needs)."""
+
+    def make(folder: Path) -> Path:
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / "step.h5"
+        shutil.copyfile(example_run("step"), path)
+        assert main(["analyze", str(path)]) == 0
+        return path
+
+    return make
+
+
+def _report_error(out: Path) -> str:
+    return f"{out}: cannot write the report ({{}}); nothing was written"
+
+
+def test_a_report_into_a_read_only_folder_is_one_line_and_leaves_nothing(analysed, tmp_path, capsys):
+    with shared_folder() as shared:
+        folder = shared / "ro"
+        run = analysed(folder)
+        for p in folder.iterdir():
+            p.chmod(0o644)
+        (folder / "report.html").write_text("an older report\n")
+        (folder / "report.html").chmod(0o644)
+        folder.chmod(0o555)
+        capsys.readouterr()
+        warm = ["report", str(run), "-o", str(tmp_path / "warm.html")]
+        for out in (folder / "report.html", folder / "new.html"):  # over an older one, and a new name
+            proc = run_unprivileged(["report", str(run), "-o", str(out)], warm)
+            assert proc.returncode == 2, proc.stderr
+            one_error(proc.stderr, _report_error(out).format("Permission denied"))
+            assert proc.stdout == ""
+        assert leftovers(folder) == ["report.html", "step.analysis.json", "step.h5"]
+        assert (folder / "report.html").read_text() == "an older report\n"
+
+
+def test_a_report_on_a_read_only_file_system_is_one_line(analysed, tmp_path, monkeypatch):
+    folder = tmp_path / "runs"
+    run = analysed(folder)
+    with read_only(folder):
+        for args, out in (
+            (["report", str(run), "-o", str(folder / "r.html")], folder / "r.html"),
+            (["report"], Path("runs") / "report.html"),  # the default: runs/report.html
+        ):
+            proc = subprocess.run([*CLI, *args], capture_output=True, text=True, env=cli_env(), cwd=tmp_path)
+            assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+            one_error(proc.stderr, _report_error(out).format("Read-only file system"))
+        assert leftovers(folder) == ["step.analysis.json", "step.h5"]
+
+
+@pytest.mark.parametrize("limit", [0, 4096, 40_000])  # the report is about 90 kB
+def test_a_report_past_a_file_size_limit_is_one_line_and_leaves_no_partial_file(analysed, tmp_path, limit):
+    folder = tmp_path / "runs"
+    run = analysed(folder)
+    out = folder / "r.html"
+    proc = subprocess.run(
+        [*CLI, "report", str(run), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        preexec_fn=small_files_only(limit),
+    )
+    assert proc.returncode == 2, proc.stderr
+    one_error(proc.stderr, _report_error(out).format("File too large"))
+    assert leftovers(folder) == ["step.analysis.json", "step.h5"]
+
+
+def test_a_report_on_a_full_disk_says_no_space_left(analysed, tmp_path, example_run):
+    with small_tmpfs(tmp_path / "small") as folder:
+        run = analysed(folder)
+        fill(folder, leave=4096)  # a page: less than the report needs
+        out = folder / "r.html"
+        proc = subprocess.run([*CLI, "report", str(run), "-o", str(out)], capture_output=True, text=True, env=cli_env())
+        assert proc.returncode == 2, proc.stderr
+        one_error(proc.stderr, _report_error(out).format("No space left on device"))
+        assert leftovers(folder) == ["step.analysis.json", "step.h5"]
