@@ -283,38 +283,12 @@ def _outcome(fut: Any, job: PointJob) -> dict[str, Any]:
 _PRELOAD = ("coactbench.backends", "coactbench.kinds", "coactbench.protocol", "coactbench.runner", "coactbench.storage")
 
 
-# BLAS thread pools in the workers: a point's matrices are 2x2 to 5x5, and an idle OpenBLAS thread
-# spins on the other core, so two workers each ran at half speed (a 24-point grid: 1.03x on 2 workers)
-_ONE_THREAD = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
-
-
-def _start_fork_server_single_threaded() -> None:
-    """Start the fork server (if it is not running) with single-threaded BLAS in its environment, which
-    the workers inherit; this process's own environment is left as it was."""
-    from multiprocessing import forkserver
-
-    saved = {name: os.environ.get(name) for name in _ONE_THREAD}
-    os.environ.update(dict.fromkeys(_ONE_THREAD, "1"))
-    try:
-        forkserver.ensure_running()
-    finally:
-        for name, value in saved.items():
-            if value is None:
-                os.environ.pop(name, None)
-            else:
-                os.environ[name] = value
-
-
 def _on_pool(jobs, n_workers: int, summary, tally, stops) -> tuple[str, str]:
-    import multiprocessing
+    from .pool import process_pool
 
-    # forkserver: a clean worker per process (no inherited threads or signal handlers), as on macOS's spawn;
-    # the server imports what a point needs once, so that each worker is forked with it loaded instead of
-    # paying the imports itself (a point takes ~0.3 s; the imports took longer)
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(list(_PRELOAD))
-    _start_fork_server_single_threaded()
-    with cf.ProcessPoolExecutor(max_workers=n_workers, mp_context=context) as pool:
+    # the fork server imports what a point needs once, so that each worker is forked with it loaded
+    # instead of paying the imports itself (a point takes ~0.3 s; the imports took longer)
+    with process_pool(n_workers, _PRELOAD) as pool:
         futures = {pool.submit(run_point, job): job for job in jobs}
         tally.show(min(n_workers, len(jobs)))
 

@@ -21,7 +21,7 @@ import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
 from ..errors import InputError
-from ..storage.files import utc_now
+from ..storage.files import analysis_path, utc_now
 from . import schema
 from .hook import DEFAULT_PATH, ENV
 from .records import CALIBRATION_FILE, Record, calibration_id_of, calibration_record, read_calibration, run_record
@@ -106,6 +106,44 @@ def _stat(path: Path) -> tuple[int, int] | None:
     return st.st_size, st.st_mtime_ns
 
 
+@dataclass(frozen=True)
+class _Read:
+    """A file to read (in a worker, or here): what its record and hashes need."""
+
+    entry_type: str
+    path: str
+    calibration_id: str | None
+    with_side: bool  # the run's analysis file exists: hash it too
+
+
+_Outcome = tuple[Record, str, str | None] | str  # (record, its file's SHA-256, its analysis's) or why not
+
+
+def _read(job: _Read) -> _Outcome:
+    """A file's record and SHA-256 (and its analysis's), or the reason it cannot be read; reads, never writes."""
+    path = Path(job.path)
+    try:
+        if job.entry_type == "calibration":
+            record, main = calibration_record(path), path / CALIBRATION_FILE
+        else:
+            record, main = run_record(path, calibration_id=job.calibration_id), path
+        sha_main = file_sha256(main)
+        sha_side = file_sha256(analysis_path(path)) if job.with_side else None
+    except (InputError, OSError) as exc:
+        return str(exc).removeprefix(f"{path}: ") if isinstance(exc, InputError) else str(exc)
+    return record, sha_main, sha_side
+
+
+@dataclass(frozen=True)
+class _Planned:
+    key: str
+    old: dict[str, Any] | None
+    stat_main: tuple[int, int] | None
+    stat_side: tuple[int, int] | None
+    calibration_id: str | None
+    read: _Read | None  # None: unchanged since it was recorded, nothing to read
+
+
 class _Indexer:
     def __init__(self, conn: Connection, host: str):
         self.conn, self.host = conn, host
@@ -113,31 +151,35 @@ class _Indexer:
         self.known = {row["path"]: dict(row) for row in rows}
         self.report = IndexReport()
 
-    def one(self, entry_type: str, path: Path, campaign_of: dict[Path, str]) -> None:
+    def plan(self, entry_type: str, path: Path, campaign_of: dict[Path, str]) -> _Planned:
+        """What indexing `path` takes: its stat against the entry recorded, and the read if it changed."""
         key = str(path.absolute())
         main = path / CALIBRATION_FILE if entry_type == "calibration" else path
         side = None if entry_type == "calibration" else path.with_name(path.name.removesuffix(".h5") + ".analysis.json")
         old = self.known.get(key)
         stat_main, stat_side = _stat(main), (_stat(side) if side is not None else None)
-        if old is not None and self._unchanged(old, stat_main, stat_side):
-            cal = campaign_of.get(path.parent) if entry_type == "run" else None
-            if entry_type == "run" and cal is not None and old["calibration_id"] != cal:  # its campaign finished since
+        cal = campaign_of.get(path.parent) if entry_type == "run" else None
+        read = None
+        if old is None or not self._unchanged(old, stat_main, stat_side):
+            read = _Read(entry_type, str(path), cal, side is not None and stat_side is not None)
+        return _Planned(key, old, stat_main, stat_side, cal, read)
+
+    def apply(self, planned: _Planned, outcome: _Outcome | None) -> None:
+        """Record a planned file: `outcome` is its read (None when its stat says it is unchanged)."""
+        key, old, stat_main, stat_side = planned.key, planned.old, planned.stat_main, planned.stat_side
+        if outcome is None:
+            assert old is not None
+            cal = planned.calibration_id
+            if cal is not None and old["calibration_id"] != cal:  # its campaign finished since
                 self.conn.execute(
                     sa.update(schema.entries).where(schema.entries.c.id == old["id"]).values(calibration_id=cal)
                 )
             self.report.skipped += 1
             return
-        try:
-            record = (
-                calibration_record(path)
-                if entry_type == "calibration"
-                else run_record(path, calibration_id=campaign_of.get(path.parent))
-            )
-            sha_main = file_sha256(main)
-            sha_side = file_sha256(side) if side is not None and stat_side is not None else None
-        except (InputError, OSError) as exc:
-            self._problem(key, str(exc).removeprefix(f"{path}: ") if isinstance(exc, InputError) else str(exc))
+        if isinstance(outcome, str):
+            self._problem(key, outcome)
             return
+        record, sha_main, sha_side = outcome
         self.conn.execute(
             sa.delete(schema.problems).where(schema.problems.c.host == self.host, schema.problems.c.path == key)
         )
@@ -203,8 +245,32 @@ class _Indexer:
         self.report.problems.append((key, reason))
 
 
-def index_paths(engine: Engine, paths: Iterable[Path], *, host: str | None = None) -> IndexReport:
-    """Index every run file and calibration folder under `paths` (in one transaction)."""
+# Reading a file for the catalog (its attributes, rig and analysis, and its SHA-256) takes about 5 ms and
+# 2.5 ms a MB; a pool costs a fork server's start (~0.3 s of imports) and its workers. Below this estimate
+# of the reading left to do, the files are read here whatever `jobs` says (benchmarks/bench_parallel_analyze.py).
+POOL_FROM_S = 1.0
+_READ_FIXED_S, _READ_PER_BYTE_S = 0.005, 2.5e-9
+_PRELOAD = ("coactbench.catalog.store",)
+
+
+def _reading_s(reads: list[_Read]) -> float:
+    """An estimate of the reading's time in one process, from the files' sizes."""
+    total = 0.0
+    for job in reads:
+        path = Path(job.path) / CALIBRATION_FILE if job.entry_type == "calibration" else Path(job.path)
+        st = _stat(path)
+        total += _READ_FIXED_S + (st[0] if st else 0) * _READ_PER_BYTE_S
+    return total
+
+
+def index_paths(engine: Engine, paths: Iterable[Path], *, host: str | None = None, jobs: int = 1) -> IndexReport:
+    """Index every run file and calibration folder under `paths` (in one transaction).
+
+    The files that changed are read on up to `jobs` processes when there is enough to read (POOL_FROM_S);
+    the database is written here, in the files' order, so the catalog is the same whatever `jobs`.
+    """
+    from ..pool import map_in_order
+
     found = list(_candidates(paths))
     # a campaign's runs carry the campaign's calibration id
     campaign_of: dict[Path, str] = {}
@@ -216,8 +282,16 @@ def index_paths(engine: Engine, paths: Iterable[Path], *, host: str | None = Non
                 pass  # recorded as a problem when the folder itself is indexed
     with engine.begin() as conn:
         indexer = _Indexer(conn, host or socket.gethostname())
-        for entry_type, path in found:
-            indexer.one(entry_type, path, campaign_of)
+        planned = [indexer.plan(entry_type, path, campaign_of) for entry_type, path in found]
+        reads = [p.read for p in planned if p.read is not None]
+        if jobs > 1 and _reading_s(reads) < POOL_FROM_S:
+            jobs = 1
+        outcomes = map_in_order(_read, reads, jobs=jobs, preload=_PRELOAD)
+        try:
+            for p in planned:
+                indexer.apply(p, next(outcomes) if p.read is not None else None)
+        finally:
+            outcomes.close()
     return indexer.report
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import typer
@@ -48,6 +49,15 @@ def analyze(
     allow_incomplete: bool = typer.Option(
         False, "--allow-incomplete", help="Exit 0 for runs that did not finish (their verdict stays INCOMPLETE)."
     ),
+    jobs: int | None = typer.Option(
+        None,
+        "--jobs",
+        "-j",
+        min=1,
+        metavar="N",
+        help="Analyse N files at a time on N processes (default: one per core; 1: one after the other, here). "
+        "The output, the analysis files and the exit code are the same whatever N.",
+    ),
 ) -> None:
     """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json.
 
@@ -55,6 +65,11 @@ def analyze(
     nothing is analysed. Without names, every good run in runs/ is analysed, the bad ones are
     listed with their reasons, and the command exits 2 at the end.
     """
+    from ..pool import default_jobs, map_in_order, warm_up
+
+    n_jobs = default_jobs() if jobs is None else jobs
+    if n_jobs > 1 and len(run_files or run_files_in(Path("runs"))) > 1:
+        warm_up(_PRELOAD)  # the workers' imports, while the files are checked here
     bad: list[str] = []
     if run_files:
         # check every file before writing anything, so bad input leaves no partial work; then read
@@ -72,23 +87,26 @@ def analyze(
             else "nothing to analyse: every run in runs/ has a current analysis"
         )
     documents, failed, incomplete = [], [], []
-    for path in paths:
-        try:
-            run, doc, analysis = _analyse_one(path, allow_modified)
-        except WriteFailed:
-            raise
-        except InputError as exc:
-            if run_files:
-                raise
-            bad.append(str(exc))
-            continue
-        documents.append(doc)
-        if analysis.failed:
-            failed.append(path)
-        elif analysis.incomplete:
-            incomplete.append(path)
-        if not as_json:
-            _render(run, doc)
+    # the workers read and analyse; the files are written here, in order, and the first write that fails
+    # stops the command (the analyses after it, computed or not, are dropped): the same as one at a time
+    outcomes = map_in_order(_analysed, [(str(p), allow_modified) for p in paths], jobs=n_jobs, preload=_PRELOAD)
+    try:
+        for path, outcome in zip(paths, outcomes):
+            if isinstance(outcome, str):  # the reason it could not be analysed
+                if run_files:
+                    raise InputError(outcome)
+                bad.append(outcome)
+                continue
+            _write(outcome)
+            documents.append(outcome.doc)
+            if outcome.failed:
+                failed.append(path)
+            elif outcome.incomplete:
+                incomplete.append(path)
+            if not as_json:
+                _render(outcome, outcome.doc)
+    finally:
+        outcomes.close()  # stops the workers (a generator's close runs its clean-up now, not at collection)
     from ..catalog import index_if_present
 
     for warning in index_if_present(paths):
@@ -113,21 +131,48 @@ class WriteFailed(InputError):
     the next one would fail the same way. The write is atomic, so no partial file is left."""
 
 
+# what _analysed needs, imported by the fork server before it forks the workers
+_PRELOAD = ("coactbench.commands.analyze",)
+
+
+@dataclass(frozen=True)
+class Analysed:
+    """A run's analysis as a worker hands it back: what the table, the file and the exit code need."""
+
+    path: Path
+    status: str
+    doc: dict
+    failed: bool
+    incomplete: bool
+
+
 def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAnalysis]:
     run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
     try:
         analysis = analyze_run(run, allow_modified)
     except ValueError as exc:
         raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
-    doc = analysis_document(run, analysis)
-    target = analysis_path(run.path)
+    return run, analysis_document(run, analysis), analysis
+
+
+def _analysed(job: tuple[str, bool]) -> Analysed | str:
+    """Read and analyse one run (in a worker, or here with one job); an input problem comes back as its message."""
+    path, allow_modified = job
     try:
-        write_json_atomic(target, doc)  # a temporary file beside it, renamed over it: all or nothing
+        run, doc, analysis = _analyse_one(Path(path), allow_modified)
+    except InputError as exc:
+        return str(exc)
+    return Analysed(run.path, run.status, doc, analysis.failed, analysis.incomplete)
+
+
+def _write(outcome: Analysed) -> None:
+    target = analysis_path(outcome.path)
+    try:
+        write_json_atomic(target, outcome.doc)  # a temporary file beside it, renamed over it: all or nothing
     except OSError as exc:
         raise WriteFailed(
-            f"{target}: cannot write the analysis ({os_error_reason(exc)}); nothing was written for {run.path}"
+            f"{target}: cannot write the analysis ({os_error_reason(exc)}); nothing was written for {outcome.path}"
         ) from None
-    return run, doc, analysis
 
 
 def _fmt(value) -> str:

@@ -32,9 +32,19 @@ def index(
     folders: list[Path] = typer.Argument(None, metavar="FOLDER", help="Folders or files (default: runs)."),
     db: str | None = typer.Option(None, "--db", metavar="URL", help=DB_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
+    jobs: int | None = typer.Option(
+        None,
+        "--jobs",
+        "-j",
+        min=1,
+        metavar="N",
+        help="Read the changed files on N processes when there is much to read (default: one per core; 1: here). "
+        "The database is written by this process alone, and is the same whatever N.",
+    ),
 ) -> None:
     """Record every run file and calibration folder under FOLDER; files indexed before and unchanged are skipped."""
     from ..catalog import describe, index_paths, open_catalog
+    from ..pool import default_jobs
 
     paths = list(folders or [Path("runs")])
     for path in paths:
@@ -42,7 +52,7 @@ def index(
             raise InputError(f"{path}: no such file or folder")
     engine = open_catalog(db)
     start = time.perf_counter()
-    report = index_paths(engine, paths)
+    report = index_paths(engine, paths, jobs=default_jobs() if jobs is None else jobs)
     took_s = time.perf_counter() - start
     summary = {
         "catalog": describe(str(engine.url)),
