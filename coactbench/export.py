@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 
 from .errors import InputError
-from .storage import RunData, read_run, write_text_atomic
+from .storage import RunData, os_error_reason, read_run, write_text_atomic
 from .storage.layout import FORCE_COLUMNS, MODE_NAMES
 
 FORMATS = ("csv", "mat", "nexus")
@@ -87,15 +87,24 @@ def export_run(run_path: Path, fmt: str, out: Path | None = None) -> list[Path]:
             raise InputError(f"{target}: already exists; exports never overwrite (give another -o)")
         if not target.parent.is_dir():
             raise InputError(f"{target}: no such folder {target.parent}")
-    if fmt == "csv":
-        protocol_path, rig_path = sidecars(out)
-        _write_atomic(out, lambda tmp: tmp.write_text(csv_text(run), encoding="utf-8"))
-        write_text_atomic(protocol_path, run.protocol_yaml)
-        write_text_atomic(rig_path, rig_file_text(run))
-    elif fmt == "mat":
-        _write_atomic(out, lambda tmp: write_mat(run, tmp))
-    else:
-        _write_atomic(out, lambda tmp: write_nexus(run, tmp))
+    written: list[Path] = []
+    target = out
+    try:
+        if fmt == "csv":
+            protocol_path, rig_path = sidecars(out)
+            _write_atomic(out, lambda tmp: tmp.write_text(csv_text(run), encoding="utf-8"))
+            written.append(target := out)
+            write_text_atomic(target := protocol_path, run.protocol_yaml)
+            written.append(protocol_path)
+            write_text_atomic(target := rig_path, rig_file_text(run))
+        elif fmt == "mat":
+            _write_atomic(out, lambda tmp: write_mat(run, tmp))
+        else:
+            _write_atomic(out, lambda tmp: write_nexus(run, tmp))
+    except OSError as exc:  # a read-only folder, a full disk: the files written so far go too (all or nothing)
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise InputError(f"{target}: cannot write the export ({os_error_reason(exc)}); nothing was written") from None
     return targets
 
 
@@ -153,11 +162,22 @@ def write_mat(run: RunData, path: Path) -> None:
 
 
 def write_nexus(run: RunData, path: Path) -> None:
+    """The NeXus file, built in memory and then written as bytes: a disk that fills fails a plain write (an
+    OSError), never HDF5 half-way through its own, which leaves handles it cannot release (a crash at exit)."""
+    import io
+
+    image = io.BytesIO()
+    _nexus_into(run, image)
+    with open(path, "wb") as fh:
+        fh.write(image.getbuffer())
+
+
+def _nexus_into(run: RunData, target: Any) -> None:
     import h5py
 
     cols = columns_of(run)
     units = units_of(run)
-    with h5py.File(path, "w", libver=("earliest", "v108")) as f:
+    with h5py.File(target, "w", libver=("earliest", "v108")) as f:
         f.attrs.update({"NX_class": "NXroot", "default": "entry", "creator": "coactbench export"})
         entry = f.create_group("entry")
         entry.attrs.update({"NX_class": "NXentry", "default": "data"})

@@ -20,8 +20,10 @@ from __future__ import annotations
 import bisect
 import codecs
 import csv
+import errno
 import hashlib
 import math
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,6 +148,11 @@ def _checked(
         k, value = mode_wrong
         raise InputError(f"{at('mode', k)}: {value:g} is not a mode ({_MODES})")
     return ImportedData(int(t.size), float(t[0]), absent, ignored, 1.0 / step, sha256, blocks)
+
+
+# the reasons a run file cannot be created that are the place's, not the disk's: the user gave a folder they
+# may not write to (exit 2); a full disk or a file-size limit is a recorder fault (exit 1, decision 0015)
+_NOT_ALLOWED = {os.strerror(e) for e in (errno.EROFS, errno.EACCES, errno.EPERM)}
 
 
 def _rate_bounds() -> tuple[float, float]:
@@ -582,13 +589,17 @@ def import_csv(
                 writer.close("failed", "the import was interrupted")
             except Exception:
                 pass  # the disk that failed the append may fail the close too: the file goes either way
-        out.unlink(missing_ok=True)
-        Path(out).with_name(f".{Path(out).name}.closing").unlink(missing_ok=True)
+        for leftover in (out, Path(out).with_name(f".{Path(out).name}.closing")):
+            try:
+                leftover.unlink(missing_ok=True)
+            except OSError:  # a read-only folder: nothing could be made in it, so nothing is left either
+                pass
         if isinstance(exc, KeyboardInterrupt):
             raise Interrupted(f"{csv_path}: the import was interrupted; nothing was written") from None
         if isinstance(exc, OSError):  # the recorder: a full disk, a file-size limit, a vanished medium
-            raise RecorderFault(
-                f"{out}: cannot write the run file ({os_error_reason(exc)}); nothing was written"
-            ) from None
+            reason = os_error_reason(exc)
+            if writer is None and reason in _NOT_ALLOWED:  # a folder the user may not write to: bad input (2)
+                raise InputError(f"{out}: cannot create the run file ({reason}); nothing was written") from None
+            raise RecorderFault(f"{out}: cannot write the run file ({reason}); nothing was written") from None
         raise
     return out

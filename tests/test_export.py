@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import subprocess
 from pathlib import Path
 
 import h5py
@@ -179,3 +180,84 @@ def test_import_refuses_a_mode_that_is_not_one(tmp_path, capsys):
     assert main(["import", str(tmp_path / "bad.csv"), "--kind", "step", "-o", str(tmp_path / "b.h5")]) == 2
     assert "bad.csv:9: mode: 5 is not a mode (0 free, 1 constrained, 2 excitation)" in capsys.readouterr().err
     assert not (tmp_path / "b.h5").exists()
+
+
+# ---- a folder it cannot write to, a full disk (issue 12, class 4): one line, exit 2, nothing left ----------------
+
+
+def _export_error(target: Path, reason: str) -> str:
+    return f"{target}: cannot write the export ({reason}); nothing was written"
+
+
+@pytest.mark.parametrize("fmt, suffix", [("csv", ".csv"), ("mat", ".mat"), ("nexus", ".nxs")])
+def test_an_export_into_a_read_only_folder_is_one_line_and_leaves_nothing(example_run, tmp_path, fmt, suffix):
+    from tests.commands.test_report_cmd import leftovers, one_error, run_unprivileged, shared_folder
+
+    with shared_folder() as shared:
+        folder = shared / "ro"
+        folder.mkdir()
+        run = folder / "step.h5"
+        run.write_bytes(example_run("step").read_bytes())
+        run.chmod(0o644)
+        folder.chmod(0o555)
+        warm = ["export", str(run), "--format", fmt, "-o", str(tmp_path / f"warm{suffix}")]
+        proc = run_unprivileged(["export", str(run), "--format", fmt], warm)
+        assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+        one_error(proc.stderr, _export_error(folder / f"step{suffix}", "Permission denied"))
+        assert leftovers(folder) == ["step.h5"]
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mat", "nexus"])
+def test_an_export_on_a_read_only_file_system_is_one_line(example_run, tmp_path, fmt):
+    from tests.commands.test_report_cmd import CLI, cli_env, leftovers, one_error, read_only
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    (folder / "step.h5").write_bytes(example_run("step").read_bytes())
+    with read_only(folder):
+        out = folder / "x.out"
+        proc = subprocess.run(
+            [*CLI, "export", str(folder / "step.h5"), "--format", fmt, "-o", str(out)],
+            capture_output=True,
+            text=True,
+            env=cli_env(),
+        )
+        assert proc.returncode == 2, proc.stderr
+        one_error(proc.stderr, _export_error(out, "Read-only file system"))
+        assert leftovers(folder) == ["step.h5"]
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mat", "nexus"])
+@pytest.mark.parametrize("limit", [0, 30_000])
+def test_an_export_past_a_file_size_limit_is_one_line_and_leaves_nothing(example_run, tmp_path, fmt, limit):
+    from tests.commands.test_report_cmd import CLI, cli_env, leftovers, one_error, small_files_only
+
+    out = tmp_path / "x.out"
+    proc = subprocess.run(
+        [*CLI, "export", str(example_run("step")), "--format", fmt, "-o", str(out)],
+        capture_output=True,
+        text=True,
+        env=cli_env(),
+        preexec_fn=small_files_only(limit),
+    )
+    assert proc.returncode == 2, proc.stderr
+    one_error(proc.stderr, _export_error(out, "File too large"))
+    assert leftovers(tmp_path) == []
+
+
+def test_a_csv_export_whose_sidecar_does_not_fit_takes_the_csv_back(example_run, tmp_path):
+    """The CSV is written, then the disk is full for its protocol file: the CSV goes too (all or nothing)."""
+    from coactbench.export import csv_text
+    from tests.commands.test_report_cmd import CLI, cli_env, fill, leftovers, one_error, small_tmpfs
+
+    with small_tmpfs(tmp_path / "small", "8m") as folder:
+        run = folder / "step.h5"
+        run.write_bytes(example_run("step").read_bytes())
+        size = len(csv_text(read_run(run)).encode())
+        fill(folder, leave=-(-size // 4096) * 4096)  # room for the CSV's pages and nothing more
+        proc = subprocess.run(
+            [*CLI, "export", str(run), "--format", "csv"], capture_output=True, text=True, env=cli_env()
+        )
+        assert proc.returncode == 2, proc.stderr
+        one_error(proc.stderr, _export_error(folder / "step.protocol.yaml", "No space left on device"))
+        assert leftovers(folder) == ["step.h5"]

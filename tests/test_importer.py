@@ -4,6 +4,7 @@ brought back with `coactbench import` gives the same results as the run itself."
 from __future__ import annotations
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
@@ -530,3 +531,68 @@ def test_an_mls_record_with_a_rest_level_still_analyses(example_run, tmp_path, c
     matrix = doc["results"]["parameter_correlation"]["value"]["matrix"]
     assert all(-1.0 <= c <= 1.0 for row in matrix for c in row)
     _assert_no_number_that_is_not_one(out + err)
+
+
+# ---- a folder it cannot write to, a disk that is full (issue 12, class 4) ----------------------------------------
+# a folder the user may not write to is their mistake (exit 2, "cannot create"); a disk that fills is the
+# recorder's fault (exit 1, "cannot write", decision 0015); either way one line and no file
+
+
+def test_an_import_into_a_read_only_folder_is_one_line_exit_2_and_leaves_nothing(tmp_path):
+    from tests.commands.test_report_cmd import leftovers, one_error, run_unprivileged, shared_folder
+
+    with shared_folder() as shared:
+        csv_path = shared / "free.csv"
+        _free_csv(csv_path, 3000)
+        csv_path.chmod(0o644)
+        folder = shared / "ro"
+        folder.mkdir()
+        folder.chmod(0o555)
+        for k, out in enumerate((folder / "free.h5", folder / "sub" / "free.h5")):  # in it, in a folder to make
+            warm = ["import", str(csv_path), "--kind", "free_space", "-o", str(tmp_path / f"warm{k}.h5")]
+            proc = run_unprivileged(["import", str(csv_path), "--kind", "free_space", "-o", str(out)], warm)
+            assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+            one_error(proc.stderr, f"{out}: cannot create the run file (Permission denied); nothing was written")
+        assert leftovers(folder) == []
+
+
+def test_an_import_on_a_read_only_file_system_is_one_line_exit_2(tmp_path):
+    from tests.commands.test_report_cmd import CLI, cli_env, leftovers, one_error, read_only
+
+    csv_path = tmp_path / "free.csv"
+    _free_csv(csv_path, 3000)
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    with read_only(folder):
+        out = folder / "free.h5"
+        proc = subprocess.run(
+            [*CLI, "import", str(csv_path), "--kind", "free_space", "-o", str(out)],
+            capture_output=True,
+            text=True,
+            env=cli_env(),
+        )
+        assert proc.returncode == 2, proc.stderr
+        one_error(proc.stderr, f"{out}: cannot create the run file (Read-only file system); nothing was written")
+        assert leftovers(folder) == []
+
+
+@pytest.mark.parametrize("leave", [0, 200_000, 1_000_000])
+def test_an_import_on_a_disk_that_fills_is_one_line_exit_1_and_leaves_nothing(tmp_path, leave):
+    """A real full file system: a small tmpfs with `leave` bytes free for a 4 MB run file."""
+    from tests.commands.test_report_cmd import CLI, cli_env, fill, leftovers, one_error, small_tmpfs
+
+    csv_path = tmp_path / "free.csv"
+    _free_csv(csv_path, 60_000)
+    with small_tmpfs(tmp_path / "small", "8m") as folder:
+        fill(folder, leave=leave)
+        out = folder / "free.h5"
+        proc = subprocess.run(
+            [*CLI, "import", str(csv_path), "--kind", "free_space", "-o", str(out)],
+            capture_output=True,
+            text=True,
+            env=cli_env(),
+            timeout=600,
+        )
+        assert proc.returncode == 1, proc.stderr  # not a crash in HDF5's teardown (-11)
+        one_error(proc.stderr, f"{out}: cannot write the run file (No space left on device); nothing was written")
+        assert leftovers(folder) == []

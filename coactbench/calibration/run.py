@@ -25,7 +25,7 @@ from ..errors import DeviceError, InputError
 from ..protocol import LoadedProtocol, protocol_from_text
 from ..rig import Rig, rig_from_text
 from ..runner import run_protocol
-from ..storage import analysis_path, read_run, write_json_atomic
+from ..storage import analysis_path, os_error_reason, read_run, write_json_atomic
 from ..storage.reader import read_attrs
 from ..yamlio import load_model, parse_yaml_text
 from .campaign import Campaign, CampaignModel, PlannedRun
@@ -65,26 +65,33 @@ def start_campaign(
     """Create the folder and record what it will run; refuses an existing folder."""
     if folder.exists():
         raise InputError(f"{folder}: already exists; resume it with `coactbench calibrate --resume {folder}`")
-    folder.mkdir(parents=True)
+    try:
+        folder.mkdir(parents=True)
+    except OSError as exc:
+        raise InputError(f"{folder}: cannot create the campaign folder ({os_error_reason(exc)})") from None
     state = CampaignState(
         folder, campaign, rig, device, operator, allow_overdue, datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     )
-    write_json_atomic(
-        folder / STATE_FILE,
-        {
-            "format": STATE_FORMAT,
-            "format_version": 1,
-            "software_version": __version__,
-            "started_utc": state.started_utc,
-            "device": device,
-            "operator": operator,
-            "allow_overdue": allow_overdue,
-            "campaign": {"source": campaign.source, "text": campaign.text},
-            "rig": {"source": rig.source, "text": rig.text},
-            "protocols": [{"source": p.source, "text": p.text} for p in campaign.protocols],
-            "runs": [vars(r) for r in campaign.planned_runs()],
-        },
-    )
+    record = {
+        "format": STATE_FORMAT,
+        "format_version": 1,
+        "software_version": __version__,
+        "started_utc": state.started_utc,
+        "device": device,
+        "operator": operator,
+        "allow_overdue": allow_overdue,
+        "campaign": {"source": campaign.source, "text": campaign.text},
+        "rig": {"source": rig.source, "text": rig.text},
+        "protocols": [{"source": p.source, "text": p.text} for p in campaign.protocols],
+        "runs": [vars(r) for r in campaign.planned_runs()],
+    }
+    try:
+        write_json_atomic(folder / STATE_FILE, record)
+    except OSError as exc:
+        shutil.rmtree(folder, ignore_errors=True)  # an empty folder that records nothing is no campaign
+        raise InputError(
+            f"{folder / STATE_FILE}: cannot write the campaign record ({os_error_reason(exc)}); nothing was run"
+        ) from None
     return state
 
 
@@ -168,7 +175,14 @@ def run_planned(
         devices = open_devices(state.device, state.rig, loaded.model, planned.seed)
         result = run_protocol(loaded, state.rig, devices, path, seed=planned.seed, operator=state.operator)
         run = read_run(path, with_truth=False)
-        write_json_atomic(analysis_path(path), analysis_document(run, analyze_run(run)))
+        target = analysis_path(path)
+        try:
+            write_json_atomic(target, analysis_document(run, analyze_run(run)))  # all or nothing
+        except OSError as exc:
+            raise InputError(
+                f"{target}: cannot write the analysis ({os_error_reason(exc)}); nothing was written for {path}; "
+                f"make room and resume with `coactbench calibrate --resume {state.folder}`"
+            ) from None
         if after is not None:
             after(planned, result)
         if result.status != "complete":
