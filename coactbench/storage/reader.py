@@ -288,10 +288,10 @@ def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
 
 def _group(f: h5py.File, path: Path, name: str, what: str) -> h5py.Group:
     if name not in f:
-        raise InputError(f"{path}: damaged run file: /{name} ({what}) is missing")
+        raise InputError(f"{path}: damaged run file: /{name} is missing ({what})")
     g = f[name]
     if not isinstance(g, h5py.Group):
-        raise InputError(f"{path}: damaged run file: /{name} ({what}) is a dataset, not a group")
+        raise InputError(f"{path}: damaged run file: /{name} is a dataset, not a group ({what})")
     return g
 
 
@@ -357,7 +357,7 @@ def _read_body(f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool
             truth[name] = values[:n]
             units["truth/" + name] = _text(tg[name].attrs.get("units", ""))
     if "events" not in f:
-        raise InputError(f"{path}: damaged run file: /events (the run's events) is missing")
+        raise InputError(f"{path}: damaged run file: /events is missing (the run's events)")
     events = read_events(f["events"], record.event_rows if record is not None else None, path=path)
     if record is not None:
         events += record.events  # recorded after the table could take no more (a full disk)
