@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 from collections.abc import Callable, Generator, Sequence
 from typing import TYPE_CHECKING, Any, TypeVar
 
@@ -102,6 +103,8 @@ def map_in_order(
 ) -> Generator[R, None, None]:
     """fn over items, yielded in the items' order, on up to `jobs` worker processes.
 
+    While the pool starts (its fork server and workers import what they need), this process computes
+    the last items itself, so a pool never makes the work slower than the loop by more than a little.
     `fn` must be a module-level function whose items and results pickle, and which only reads: an
     item may be computed again here when the pool breaks, and the items after the point where the
     caller stops iterating are computed (or cancelled) but their results dropped. An exception that
@@ -127,7 +130,31 @@ def map_in_order(
             futures = [pool.submit(task, item) for item in items]
         except (OSError, EOFError, BrokenProcessPool, RuntimeError):
             futures = []  # no worker could be started: the loop here does it all
+        # until the pool hands back its first result (its workers are still being started and importing),
+        # this process takes items from the end, those the pool would have come to last
+        started = threading.Event()
+
+        def _done(fut: cf.Future) -> None:
+            if not fut.cancelled():
+                started.set()
+
+        for fut in futures:
+            fut.add_done_callback(_done)
+        here: dict[int, tuple[bool, Any]] = {}  # index -> (ok, its result or the exception it raised)
+        back = len(futures) - 1
         for i, item in enumerate(items):
+            while not started.is_set() and back > i and futures[back].cancel():
+                try:
+                    here[back] = (True, fn(items[back]))
+                except Exception as exc:  # raised in its turn, after the items before it
+                    here[back] = (False, exc)
+                back -= 1
+            if i in here:
+                ok, value = here.pop(i)
+                if not ok:
+                    raise value
+                yield value
+                continue
             if i >= len(futures):
                 yield fn(item)
                 continue

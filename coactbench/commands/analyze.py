@@ -132,7 +132,19 @@ class WriteFailed(InputError):
 
 
 # what _analysed needs, imported by the fork server before it forks the workers
-_PRELOAD = ("coactbench.commands.analyze",)
+# (and the kinds, their analysis methods and the parts of scipy they import when they first run: 0.65 s
+# in every worker otherwise)
+_PRELOAD = (
+    "coactbench.commands.analyze",
+    *(f"coactbench.kinds.{k}" for k in ("step", "mls", "multisine", "free_space", "clearance_sweep", "virtual_wall")),
+    "coactbench.kinds.z_width",
+    "scipy.signal",
+    "scipy.optimize",
+    "scipy.stats",
+    "scipy.interpolate",
+    "scipy.integrate",
+    "scipy.ndimage",
+)
 
 
 @dataclass(frozen=True)
