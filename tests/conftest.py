@@ -54,3 +54,12 @@ def example_run(tmp_path_factory, paper_rig):
 def builtin_run(tmp_path_factory, builtin_rig):
     """builtin_run("mls") -> the same on the built-in rig (its nonlinear USM and its scatter), made once."""
     return _runs_of(tmp_path_factory.mktemp("builtin_runs"), builtin_rig)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist (.ci/run's -n), the real-time tests first: they mostly wait on the clock, so they
+    are started early, beside the rest, instead of ending the run on one worker (docs/decisions/0018).
+    A plain `pytest` keeps the files' order."""
+    if not getattr(config.option, "numprocesses", None):
+        return
+    items.sort(key=lambda item: item.get_closest_marker("realtime") is None)  # stable: the rest keep their order

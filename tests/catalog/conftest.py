@@ -25,7 +25,9 @@ def _reset_postgres(url: str) -> None:
     engine.dispose()
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
+# one PostgreSQL test database for the whole suite: under pytest-xdist (.ci/run), every test that empties and
+# fills it runs on the same worker (--dist loadgroup), one after the other (docs/decisions/0018)
+@pytest.fixture(params=["sqlite", pytest.param("postgresql", marks=pytest.mark.xdist_group("postgresql"))])
 def db_url(request, tmp_path) -> str:
     """A fresh, empty catalog database: an SQLite file, or the PostgreSQL server's test database emptied."""
     if request.param == "sqlite":
