@@ -45,7 +45,9 @@ def machine_ceiling(n: int = 20_000_000) -> float:
     for _ in range(4):
         _spin(n)
     one = time.perf_counter() - t0
-    with multiprocessing.get_context("forkserver").Pool(2) as pool:
+    # spawn, not the fork server: a fork server started here, without the sweep's preload and
+    # single-threaded BLAS, would be the one the sweeps' pools then use (it runs until exit)
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
         pool.map(_spin, [1])  # the workers up before the clock starts
         t0 = time.perf_counter()
         pool.map(_spin, [n] * 4)
@@ -54,10 +56,33 @@ def machine_ceiling(n: int = 20_000_000) -> float:
 
 
 def speed() -> None:
+    """`coactbench run` of the 24-point grid, each a fresh process as a user's: what a worker count costs
+    end to end (interpreter, imports, the pool's start, the points, the prediction, the summary)."""
+    import shutil
+    import subprocess
+
     print(f"this machine's ceiling (pure arithmetic, 2 processes against 1): {machine_ceiling():.2f}x")
+    exe = shutil.which("coactbench") or "coactbench"
+    best: dict[int, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        protocol = Path(tmp) / "z_width_24.yaml"
+        text = EXAMPLE.read_text(encoding="utf-8")
+        line = next(x for x in text.splitlines() if x.startswith("stiffness_n_per_mm:"))
+        protocol.write_text(text.replace(line, GRID_24), encoding="utf-8")
+        for attempt in range(2):
+            for workers in (1, 2):
+                out = Path(tmp) / f"w{workers}-{attempt}"
+                cmd = [exe, "run", str(protocol), "--workers", str(workers), "-q", "-o", str(out / "zw.h5")]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                elapsed = time.perf_counter() - t0
+                best[workers] = min(best.get(workers, elapsed), elapsed)
+                print(f"24 points, coactbench run --workers {workers}: {elapsed:6.2f} s")
+    print(f"speed-up --workers 2 / --workers 1: {best[1] / best[2]:.2f}x (best of two each; goal >= 1.6x)")
+    # the sweep alone (run_sweep in this process, its imports already paid): what the pool itself gains
     rig = load_rig()
     loaded = _24_point(rig)
-    best: dict[int, float] = {}
+    inside: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for attempt in range(2):
             for workers in (1, 2):
@@ -65,9 +90,11 @@ def speed() -> None:
                 result = run_sweep(loaded, rig, Path(tmp) / f"w{workers}-{attempt}", seed=0, workers=workers)
                 elapsed = time.perf_counter() - t0
                 assert result.status == "complete", result.reason
-                best[workers] = min(best.get(workers, elapsed), elapsed)
-                print(f"24 points, --workers {workers}: {elapsed:6.2f} s")
-    print(f"speed-up --workers 2 / --workers 1: {best[1] / best[2]:.2f}x (best of two each; goal >= 1.6x)")
+                inside[workers] = min(inside.get(workers, elapsed), elapsed)
+    print(
+        f"the sweep alone (run_sweep, imports paid): {inside[1]:.2f} s against {inside[2]:.2f} s, "
+        f"{inside[1] / inside[2]:.2f}x"
+    )
 
 
 def agreement(label: str, rig) -> None:

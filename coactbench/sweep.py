@@ -103,6 +103,24 @@ def run_point(job: PointJob) -> dict[str, Any]:
     return out
 
 
+@dataclass(frozen=True)
+class PredictJob:
+    """The model's side of a sweep (Kind.predict_sweep) as a job of its own: it needs no run, so a pool
+    computes it beside the points instead of after them (picklable, as a PointJob)."""
+
+    protocol_text: str
+    protocol_source: str
+    rig: Rig
+
+
+def predict(job: PredictJob) -> Any:
+    """Kind.predict_sweep in a worker (python-control is imported there, not in the fork server)."""
+    from .protocol import protocol_from_text
+
+    loaded = protocol_from_text(job.protocol_text, job.rig.config, job.protocol_source)
+    return loaded.kind.predict_sweep(loaded.model, job.rig.config)
+
+
 def plan_jobs(loaded: LoadedProtocol, rig: Rig, folder: Path, *, seed: int, device: str = "sim") -> list[PointJob]:
     """The sweep's points as jobs: each its file in the folder and its seed (seed + index)."""
     points = loaded.kind.points(loaded.model)
@@ -179,34 +197,44 @@ def run_sweep(
         raise InputError(f"{folder}: the sweep folder already exists; sweeps are never overwritten")
     if device == "serial" and (workers not in (None, 1) or scheduler):
         raise InputError("--workers/--scheduler: the real rig runs its points one after the other")
+    n_workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
+    if device != "serial" and scheduler is None and n_workers > 1:
+        from .pool import warm_up
+
+        warm_up(_PRELOAD)  # the fork server imports what a point needs while the points are planned here
     jobs = plan_jobs(loaded, rig, folder, seed=seed, device=device)
     folder.mkdir(parents=True)
-    n_workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
     how = "sequential" if device == "serial" else (f"dask {scheduler}" if scheduler else f"pool of {n_workers}")
     summary = _Summary(loaded, rig, folder, jobs, how, seed)
     tally = _Tally(len(jobs), progress)
+    # on a pool or a cluster the prediction runs beside the points; in order, after them (as before)
+    prediction: dict[str, Any] = {}
+    predict_job = PredictJob(loaded.text, loaded.source, rig)
     with StopRequests() as stops:
         try:
             if device == "serial" or (scheduler is None and n_workers == 1):
                 status, reason = _sequential(jobs, loaded, summary, tally, stops, prompt)
             elif scheduler is not None:
-                status, reason = _on_dask(jobs, scheduler, summary, tally, stops)
+                status, reason = _on_dask(jobs, scheduler, summary, tally, stops, predict_job, prediction)
             else:
-                status, reason = _on_pool(jobs, n_workers, summary, tally, stops)
+                status, reason = _on_pool(jobs, n_workers, summary, tally, stops, predict_job, prediction)
         except BaseException as exc:
             summary.finish("failed", f"{exc.__class__.__name__}: {exc}", {})
             raise
     points = summary.doc["points"]
-    results = _sweep_results(loaded, rig, points) if status == "complete" else {}
+    results = _sweep_results(loaded, rig, points, prediction.get("value")) if status == "complete" else {}
     summary.finish(status, reason, results)
     return SweepResult(folder, status, reason, points, results)
 
 
-def _sweep_results(loaded: LoadedProtocol, rig: Rig, points: list[dict[str, Any]]) -> dict[str, Any]:
+def _sweep_results(
+    loaded: LoadedProtocol, rig: Rig, points: list[dict[str, Any]], prediction: Any = None
+) -> dict[str, Any]:
+    """The kind's sweep analysis, with the prediction a pool made (None: the kind makes it now)."""
     analyze = getattr(loaded.kind, "analyze_sweep", None)
     if analyze is None:
         return {}
-    analyzed = analyze(loaded.model, rig.config, points)
+    analyzed = analyze(loaded.model, rig.config, points, prediction)
     return {name: r.as_json() for name, r in analyzed.results.items()}
 
 
@@ -283,12 +311,26 @@ def _outcome(fut: Any, job: PointJob) -> dict[str, Any]:
 _PRELOAD = ("coactbench.backends", "coactbench.kinds", "coactbench.protocol", "coactbench.runner", "coactbench.storage")
 
 
-def _on_pool(jobs, n_workers: int, summary, tally, stops) -> tuple[str, str]:
+def _take_prediction(future: Any, prediction: dict[str, Any], status: str) -> None:
+    """The pool's prediction for the analysis; a prediction that failed is made again in this process by
+    the analysis, which then reports its error in its own words."""
+    if status != "complete":
+        future.cancel()
+        return
+    try:
+        prediction["value"] = future.result()
+    except Exception:
+        prediction.pop("value", None)
+
+
+def _on_pool(jobs, n_workers: int, summary, tally, stops, predict_job, prediction) -> tuple[str, str]:
     from .pool import process_pool
 
     # the fork server imports what a point needs once, so that each worker is forked with it loaded
     # instead of paying the imports itself (a point takes ~0.3 s; the imports took longer)
     with process_pool(n_workers, _PRELOAD) as pool:
+        # first, so that a worker takes it at once: its imports and poles take as long as several points
+        predicted = pool.submit(predict, predict_job)
         futures = {pool.submit(run_point, job): job for job in jobs}
         tally.show(min(n_workers, len(jobs)))
 
@@ -300,10 +342,12 @@ def _on_pool(jobs, n_workers: int, summary, tally, stops) -> tuple[str, str]:
             return {f for f in pending if not f.cancel()}
 
         # the executor hands a worker its next point early: "running" is at most one per worker
-        return _drain(futures, summary, tally, stops, wait, lambda p: min(n_workers, len(p)), cancel)
+        status, reason = _drain(futures, summary, tally, stops, wait, lambda p: min(n_workers, len(p)), cancel)
+        _take_prediction(predicted, prediction, status)
+        return status, reason
 
 
-def _on_dask(jobs, scheduler: str, summary, tally, stops) -> tuple[str, str]:
+def _on_dask(jobs, scheduler: str, summary, tally, stops, predict_job, prediction) -> tuple[str, str]:
     try:
         from distributed import Client
         from distributed import wait as dask_wait
@@ -315,6 +359,7 @@ def _on_dask(jobs, scheduler: str, summary, tally, stops) -> tuple[str, str]:
         raise InputError(f"--scheduler: cannot reach the Dask scheduler at {scheduler} ({exc})") from exc
     with client:
         threads = sum(client.nthreads().values()) or 1
+        predicted = client.submit(predict, predict_job, pure=False, key=f"predict-{os.getpid()}")
         # pure=False: a point is a run with side effects (its file), never to be deduplicated or cached
         futures = {
             client.submit(run_point, job, pure=False, key=f"point-{job.label}-{os.getpid()}"): job for job in jobs
@@ -336,7 +381,9 @@ def _on_dask(jobs, scheduler: str, summary, tally, stops) -> tuple[str, str]:
         def running_of(pending):
             return min(threads, len(pending))
 
-        return _drain(futures, summary, tally, stops, wait, running_of, cancel)
+        status, reason = _drain(futures, summary, tally, stops, wait, running_of, cancel)
+        _take_prediction(predicted, prediction, status)
+        return status, reason
 
 
 def _processing(client: Any) -> set[str]:

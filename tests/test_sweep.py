@@ -163,3 +163,21 @@ def test_the_report_draws_the_z_width_map_once_per_sweep(pool_sweep, tmp_path, c
     text = html.read_text()
     assert text.count("Z-width: the admittance walls rendered stably") == 1
     assert "predicted (poles)" in text and "measured boundary" in text and "rigid wall, paper" in text
+
+
+def test_the_pool_predicts_beside_the_points_and_agrees_with_the_loop(
+    tmp_path, small, paper_rig, pool_sweep, monkeypatch
+):
+    """On a pool the model's side (poles, K_min) is a job of its own: the sweep's results are the same as
+    when this process predicts after the points (workers=1), and this process never predicts."""
+    from coactbench.kinds import z_width
+
+    in_order = run_sweep(small, paper_rig, tmp_path / "in-order", seed=7, workers=1)
+    assert in_order.results == pool_sweep[0].results
+
+    def refuse(*_args):
+        raise AssertionError("the prediction was made in the parent process")
+
+    monkeypatch.setattr(z_width, "predict", refuse)  # the workers, forked by the fork server, keep theirs
+    again = run_sweep(small, paper_rig, tmp_path / "pool", seed=7, workers=2)
+    assert again.status == "complete" and again.results == pool_sweep[0].results
