@@ -101,28 +101,24 @@ def _helped(param: Any) -> Any:
     return param
 
 
-class HelpedCommand(TyperCommand):
+class _Helped:
+    """What a command and a group share: the help reflowed, the parameters shown as above."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs["help"] = _reflow(kwargs.get("help"))
+        super().__init__(*args, **kwargs)
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        # here, not in __init__: typer adds --install-completion and click --help afterwards
+        return [_helped(p) for p in super().get_params(ctx)]  # type: ignore[misc]
+
+
+class HelpedCommand(_Helped, TyperCommand):
     """A command whose help is reflowed and whose parameters read as above."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        kwargs["help"] = _reflow(kwargs.get("help"))
-        super().__init__(*args, **kwargs)
 
-    def get_params(self, ctx: Any) -> list[Any]:
-        # here, not in __init__: typer adds --install-completion and click --help afterwards
-        return [_helped(p) for p in super().get_params(ctx)]
-
-
-class HelpedGroup(TyperGroup):
+class HelpedGroup(_Helped, TyperGroup):
     """A command group (the root, `protocol`, `model`, ...) whose options read as above."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        kwargs["help"] = _reflow(kwargs.get("help"))
-        super().__init__(*args, **kwargs)
-
-    def get_params(self, ctx: Any) -> list[Any]:
-        # here, not in __init__: typer adds --install-completion and click --help afterwards
-        return [_helped(p) for p in super().get_params(ctx)]
 
 
 def tidy(app: typer.Typer, prefix: str = "") -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+import typer
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
@@ -105,3 +106,8 @@ def wait_for_enter(err: Console, prompt: str) -> bool:
             if select.select([sys.stdin], [], [], 0.1)[0]:
                 return sys.stdin.readline() != ""
     return False
+
+
+def jobs_option(help_text: str) -> Any:
+    """`--jobs N` / `-j N`: how many processes a command spreads its files over (default: one per core)."""
+    return typer.Option(None, "--jobs", "-j", min=1, metavar="N", help=help_text)

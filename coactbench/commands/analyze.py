@@ -16,7 +16,7 @@ from ..errors import InputError, LimitFailed
 from ..formatting import fmt_number
 from ..lti import format_tf
 from ..storage import RunData, analysis_path, os_error_reason, read_run, run_files_in, write_json_atomic
-from ._render import OUTCOME_STYLE
+from ._render import OUTCOME_STYLE, jobs_option
 
 console = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -49,14 +49,9 @@ def analyze(
     allow_incomplete: bool = typer.Option(
         False, "--allow-incomplete", help="Exit 0 for runs that did not finish (their verdict stays INCOMPLETE)."
     ),
-    jobs: int | None = typer.Option(
-        None,
-        "--jobs",
-        "-j",
-        min=1,
-        metavar="N",
-        help="Analyse N files at a time on N processes (default: one per core; 1: one after the other, here). "
-        "The output, the analysis files and the exit code are the same whatever N.",
+    jobs: int | None = jobs_option(
+        "Analyse N files at a time on N processes (default: one per core; 1: one after the other, here). "
+        "The output, the analysis files and the exit code are the same whatever N."
     ),
 ) -> None:
     """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json.

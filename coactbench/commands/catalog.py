@@ -12,6 +12,7 @@ from rich.table import Table
 
 from ..errors import InputError
 from ..formatting import fmt_number
+from ._render import jobs_option
 
 console = Console(highlight=False, soft_wrap=True)
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -32,14 +33,9 @@ def index(
     folders: list[Path] = typer.Argument(None, metavar="FOLDER", help="Folders or files (default: runs)."),
     db: str | None = typer.Option(None, "--db", metavar="URL", help=DB_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object and nothing else."),
-    jobs: int | None = typer.Option(
-        None,
-        "--jobs",
-        "-j",
-        min=1,
-        metavar="N",
-        help="Read the changed files on N processes when there is much to read (default: one per core; 1: here). "
-        "The database is written by this process alone, and is the same whatever N.",
+    jobs: int | None = jobs_option(
+        "Read the changed files on N processes when there is much to read (default: one per core; 1: here). "
+        "The database is written by this process alone, and is the same whatever N."
     ),
 ) -> None:
     """Record every run file and calibration folder under FOLDER; files indexed before and unchanged are skipped."""
