@@ -72,7 +72,7 @@ def speed() -> None:
         for attempt in range(2):
             for workers in (1, 2):
                 out = Path(tmp) / f"w{workers}-{attempt}"
-                cmd = [exe, "run", str(protocol), "--workers", str(workers), "-q", "-o", str(out / "zw.h5")]
+                cmd = [exe, "run", str(protocol), "--workers", str(workers), "-q", "-o", str(out / "zw")]
                 t0 = time.perf_counter()
                 subprocess.run(cmd, check=True, capture_output=True)
                 elapsed = time.perf_counter() - t0

@@ -148,6 +148,11 @@ def test_the_run_command_runs_a_sweep_into_a_folder(tmp_path, capsys):
     assert main(["run", str(protocol), "--rig", "paper-usm-linear", "-o", str(out), "--workers", "1", "-q"]) == 0
     assert capsys.readouterr().out.strip() == str(out)
     assert read_summary(out)["status"] == "complete"
+    # -o FILE.h5 names a run file: a sweep, which writes a folder, says so and writes nothing
+    assert main(["run", str(protocol), "-o", str(tmp_path / "zw.h5"), "-q"]) == 2
+    said = capsys.readouterr().err
+    assert "is a sweep, one run file per point in a folder: give -o the folder" in said
+    assert not (tmp_path / "zw").exists() and not (tmp_path / "zw.h5").exists()
     # --workers on one run is bad input: one sentence, exit 2, nothing written
     step = tmp_path / "step.out"
     assert main(["run", str(REPO / "protocols" / "step.yaml"), "-o", str(step), "--workers", "2"]) == 2

@@ -34,7 +34,9 @@ def run(
         "sim", "--device", metavar="{sim,serial}", help="sim (the simulated rig) or serial (the real rig)."
     ),
     out_dir: Path = typer.Option(Path("runs"), "--out", metavar="DIR", help="Folder for the run file."),
-    out_file: Path | None = typer.Option(None, "-o", metavar="FILE.h5", help="Exact run file to write."),
+    out_file: Path | None = typer.Option(
+        None, "-o", metavar="FILE.h5", help="Exact run file to write (a sweep: the folder for its runs)."
+    ),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the simulated rig (default: the rig's)."),
     realtime: bool = typer.Option(False, "--realtime", help="Pace the simulation at wall-clock speed."),
     operator: str = typer.Option("", "--operator", metavar="NAME", help="Who runs it (recorded)."),
@@ -84,6 +86,11 @@ def run(
         )
     path = out_file if out_file is not None else out_dir / run_file_name(p.name, datetime.now(UTC))
     if loaded.kind.points(p):
+        if out_file is not None and out_file.suffix == ".h5":
+            raise InputError(
+                f"-o {out_file}: {p.kind} is a sweep, one run file per point in a folder: give -o the folder "
+                f"({out_file.with_suffix('')}), or --out DIR"
+            )
         _run_sweep(loaded, rig, path.with_suffix(""), device, seed, workers, scheduler, quiet, err)
         return
     if workers is not None or scheduler is not None:

@@ -503,18 +503,10 @@ def provenance(item: ReportRun, kind: str, rig: dict[str, Any], protocol: dict[s
         ("samples sha256", run.samples_sha256),
         ("samples", item.integrity),
     ]
+    # the rig's calibration and where its model came from are the calibration section's rows
     used = doc.get("rig_model") if isinstance(doc.get("rig_model"), dict) else None
     if used:
-        rows.append(("model used", f"{_text(used.get('text'))} ({_text(used.get('source'))})"))
-    cal = doc.get("rig_calibration") if isinstance(doc.get("rig_calibration"), dict) else None
-    if cal:
-        rows.append(
-            (
-                "rig calibration",
-                f"{_text(cal.get('date')) or 'never recorded'}"
-                + (f" by {_text(cal.get('by'))}" if cal.get("by") else ""),
-            )
-        )
+        rows.append(("model used", _text(used.get("text"))))
     if isinstance(a.get("tare_drift_n"), (int, float)):
         rows.append(("force zero drift", f"{fmt_number(a['tare_drift_n'])} N over the run"))
     if a.get("source_file"):  # an imported run: the data file it came from, as it was
