@@ -16,7 +16,6 @@ way, keeping the status and reason it recorded, and only the rows that reached t
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import h5py
 import numpy as np
 
 from .errors import InputError
-from .storage import CHANNELS, FORMAT_VERSION, RunData, read_run, utc_now
+from .storage import CHANNELS, FORMAT_VERSION, RunData, file_sha256, read_run, utc_now
 from .storage.layout import EVENT_FINAL, EVENTS_UNITS, channel_attrs
 from .storage.writer import add_nexus_entry, values_json
 
@@ -42,14 +41,6 @@ class Recovered:
 def recovered_path(run_path: Path) -> Path:
     run_path = Path(run_path)
     return run_path.with_name(run_path.name.removesuffix(".h5") + ".recovered.h5")
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def recover_run(run_path: Path, out: Path | None = None) -> Recovered:

@@ -12,6 +12,7 @@ from typing import Any
 from .. import __version__
 from ..analyze import read_analysis_file
 from ..errors import InputError
+from ..storage.files import file_sha256
 from ..storage.reader import read_attrs
 from .run import CampaignState, finished
 from .sources import Evidence, sources_for
@@ -54,7 +55,6 @@ class Evaluation:
 
 def run_records(state: CampaignState) -> list[dict[str, Any]]:
     """The runs a campaign rests on: file, seed, ids, hashes, status and the tares they measured."""
-    import hashlib
 
     records = []
     for planned in state.planned:
@@ -71,7 +71,7 @@ def run_records(state: CampaignState) -> list[dict[str, Any]]:
                 "status": attrs.get("status"),
                 "started_utc": attrs.get("started_utc"),
                 "samples_sha256": attrs.get("samples_sha256"),
-                "file_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+                "file_sha256": file_sha256(path),
                 "tare_n": attrs.get("tare_mean_n"),
                 "tare_after_n": attrs.get("tare_after_mean_n"),
                 "tare_drift_n": attrs.get("tare_drift_n"),

@@ -21,11 +21,10 @@ import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
 from ..errors import InputError
-from ..storage.files import analysis_path, utc_now
+from ..storage.files import analysis_path, file_sha256, utc_now
 from . import schema
 from .hook import DEFAULT_PATH, ENV
 from .records import CALIBRATION_FILE, Record, calibration_id_of, calibration_record, read_calibration, run_record
-from .records import sha256_of as file_sha256
 
 
 def catalog_url(db: str | None = None) -> str:

@@ -6,6 +6,7 @@ where a run's analysis lives.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -27,6 +28,15 @@ def utc_now() -> str:
 def run_file_name(protocol_name: str, when: datetime | None = None) -> str:
     when = when or datetime.now(UTC)
     return f"{when.strftime('%Y%m%dT%H%M%SZ')}_{protocol_name}.h5"
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, read a megabyte at a time (a run file may be hundreds of MB)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def os_error_reason(exc: BaseException) -> str:
