@@ -46,6 +46,10 @@ class LoadedProtocol:
     def schedule(self) -> Schedule:
         return self.kind.schedule(self.model)
 
+    def line_of(self, path: tuple) -> int:
+        """The line of the protocol's text where `path` (a tuple of keys) is, or its deepest present parent."""
+        return parse_yaml_text(self.text, self.source).line_of(path)
+
 
 @functools.lru_cache(maxsize=8)
 def _document_model(union: Any) -> type[StrictModel]:
@@ -156,7 +160,7 @@ def serial_link_problem(loaded: LoadedProtocol, rig: RigConfig) -> str | None:
     limit_hz, reason = rig_link_capacity(rig)
     if loaded.model.sample_hz <= limit_hz:
         return None
-    line = read_line_of(loaded, ("sample_hz",))
+    line = loaded.line_of(("sample_hz",))
     return (
         f"{loaded.source}:{line}: sample_hz: {loaded.model.sample_hz:g} Hz is more than the links carry: "
         f"{reason}; on the real rig use sample_hz {_whole_multiple_below(loaded.model.command_hz, limit_hz)} "
@@ -167,11 +171,6 @@ def serial_link_problem(loaded: LoadedProtocol, rig: RigConfig) -> str | None:
 def _whole_multiple_below(command_hz: float, limit_hz: float) -> str:
     n = int(limit_hz // command_hz)
     return f"{n * command_hz:g}" if n >= 1 else f"{limit_hz:.0f} (with a slower command_hz)"
-
-
-def read_line_of(loaded: LoadedProtocol, path: tuple) -> int:
-    """The line of a key in the protocol's text (1 when it is not written: a default)."""
-    return parse_yaml_text(loaded.text, loaded.source).line_of(path)
 
 
 def load_protocol(path: Path | str, rig: RigConfig) -> LoadedProtocol:

@@ -143,7 +143,7 @@ class CoactUsm:
         self._buf = bytearray()
         self._seq = 0
         self._setpoint_counts: int | None = None  # the last P's, while enabled
-        self._setpoint_at = -math.inf  # when it was sent (the port's monotonic clock)
+        self._setpoint_at = 0.0  # when it was sent (the port's monotonic clock)
         self._t_wraps = 0
         self._last_t_us: int | None = None
         self._port = open_port(port, baud, "USM board")
@@ -163,7 +163,7 @@ class CoactUsm:
     def enable(self) -> None:
         self._command("EN 1", "OK")
         self.enabled = True
-        self._setpoint_counts, self._setpoint_at = None, self._port.monotonic()  # the watchdog runs from here
+        self._setpoint_counts = None  # nothing to resend until the first setpoint
 
     def disable(self) -> None:
         self._command("EN 0", "OK")
