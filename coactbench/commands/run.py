@@ -65,13 +65,14 @@ def run(
     seed = rig.config.sim.seed if seed is None else seed
     from ..devices.serial import has_ports
 
-    if device == "serial" and has_ports(rig.config):  # (a rig without ports is refused for that first)
+    real_rig = has_ports(rig.config)  # a rig without ports is refused for that first, on serial
+    if device == "serial" and real_rig:
         from ..protocol import serial_link_problem
 
         problem = serial_link_problem(loaded, rig.config)
         if problem:
             raise InputError(problem)  # before the ports are opened: nothing moves, nothing is written
-    elif device == "sim" and has_ports(rig.config):
+    elif device == "sim" and real_rig:
         err.print(
             f"note: {rig.source} names serial ports, but this run is on the simulated rig; "
             f"give --device serial to run the real one",
