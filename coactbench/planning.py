@@ -86,13 +86,14 @@ def template_text(kind_name: str) -> str:
     if kind is None:
         raise InputError(kinds.unknown(kind_name))
     text = kind.template_text()
-    modeline = "# yaml-language-server: $schema="
-    if text.startswith(modeline):
+    from .schema import FILES, MODELINE, modeline
+
+    if text.startswith(MODELINE):
         # the example's schema path is the repository's; a new file's schema lies beside it
         text = (
-            "# For an editor's YAML support: coactbench protocol schema > protocol.schema.json\n"
-            + modeline
-            + "protocol.schema.json\n"
+            f"# For an editor's YAML support: coactbench protocol schema > {FILES['protocol']}\n"
+            + modeline("protocol")
+            + "\n"
             + text.split("\n", 1)[1]
         )
     present = set(yaml.safe_load(text))

@@ -65,6 +65,9 @@ def schema_for(name: str | None) -> dict[str, Any]:
     return protocol_schema(name)
 
 
-def modeline(file_kind: str, schemas_dir: str) -> str:
-    """The first line that tells yaml-language-server which schema a file follows."""
-    return f"# yaml-language-server: $schema={schemas_dir}/{FILES[file_kind]}"
+MODELINE = "# yaml-language-server: $schema="
+
+
+def modeline(file_kind: str, schemas_dir: str = "") -> str:
+    """The first line that tells yaml-language-server which schema a file follows (in schemas_dir, or beside it)."""
+    return MODELINE + (f"{schemas_dir}/" if schemas_dir else "") + FILES[file_kind]
