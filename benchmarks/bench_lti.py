@@ -3,9 +3,10 @@
 Run: python benchmarks/bench_lti.py. Prints µs per call; asserts nothing.
 
 - the matrix exponential of the Van Loan matrices the ZOH pair needs (2-4 states plus the
-  input, the sizes the simulator and the identification use): scipy.linalg.expm (what
-  lti.expm is) against the scaling-and-squaring Taylor series the identification used to
-  carry (kept here for the comparison);
+  input, the sizes the simulator and the identification use): lti.expm (numpy, Higham's
+  Padé scaling and squaring, so that a simulated run never imports scipy.linalg) against
+  scipy.linalg.expm and the Taylor series the identification used to carry (kept here for
+  the comparison);
 - one exact ZOH discretisation with a fractional delay (what the identification calls
   thousands of times): lti.discretise_zoh against scipy.signal.cont2discrete (which has no
   delay, so it does less);
@@ -63,14 +64,18 @@ def main() -> None:
     big = np.zeros((3, 3))
     big[:2, :2], big[:2, 2:] = a * 1e-4, b * 1e-4
     cases["3x3 tf2ss plant, 0.1 ms"] = big
-    print("matrix exponential, µs per call (min of 5 x 200)")
+    print(
+        "matrix exponential, µs per call (min of 5 x 200); max difference from scipy's, relative to its largest entry"
+    )
     for name, m in cases.items():
+        ours = per_call_us(lambda m=m: lti.expm(m))
         hand = per_call_us(lambda m=m: series_expm(m))
         ref = per_call_us(lambda m=m: linalg.expm(m))
-        diff = float(np.max(np.abs(series_expm(m) - linalg.expm(m)) / np.maximum(np.abs(linalg.expm(m)), 1e-300)))
+        exact = linalg.expm(m)
+        diff = float(np.max(np.abs(lti.expm(m) - exact)) / np.max(np.abs(exact)))
         print(
-            f"  {name:28s} Taylor series {hand:7.1f}   scipy.linalg.expm (lti.expm) {ref:7.1f}   "
-            f"series/scipy {hand / ref:4.1f}x   max rel diff {diff:.1e}"
+            f"  {name:28s} lti.expm {ours:6.1f}   scipy.linalg.expm {ref:6.1f}   Taylor series {hand:6.1f}   "
+            f"lti/scipy {ours / ref:4.1f}x   lti.expm differs by {diff:.1e}"
         )
     num, den, delay = PAPER
     print("discretisation, µs per call")

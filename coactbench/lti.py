@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import linalg
 
 if TYPE_CHECKING:  # pragma: no cover
     import control
@@ -191,16 +190,107 @@ def split_delay(delay_s: float, sample_period_s: float) -> tuple[int, float]:
     return d, f
 
 
-def expm(m: np.ndarray) -> np.ndarray:
-    """Matrix exponential: scipy.linalg.expm.
+# Higham's Padé degrees and the 1-norms up to which each is accurate to double precision
+# (N. J. Higham, "The scaling and squaring method for the matrix exponential revisited",
+# SIAM J. Matrix Anal. Appl. 26(4), 2005, Table 2.3), with the Padé numerator coefficients.
+_PADE_THETA = ((3, 1.495585217958292e-2), (5, 2.539398330063230e-1), (7, 9.504178996162932e-1), (9, 2.097847961257068))
+_PADE_THETA_13 = 5.371920351148152
+_PADE_B = {
+    3: (120.0, 60.0, 12.0, 1.0),
+    5: (30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0),
+    7: (17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0),
+    9: (17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0, 2162160.0, 110880.0, 3960.0, 90.0, 1.0),
+    13: (
+        64764752532480000.0,
+        32382376266240000.0,
+        7771770303897600.0,
+        1187353796428800.0,
+        129060195264000.0,
+        10559470521600.0,
+        670442572800.0,
+        33522128640.0,
+        1323241920.0,
+        40840800.0,
+        960960.0,
+        16380.0,
+        182.0,
+        1.0,
+    ),
+}
 
-    The identification used to carry its own (scaling and squaring with a Taylor series),
-    written when scipy's expm cost more per call. benchmarks/bench_lti.py measures both on
-    the 3x3 to 5x5 matrices used here: with scipy 1.17 scipy's is the faster, ~14 µs against
-    ~34 µs, and one identification makes ~1300 calls, under 5 % of its time either way;
-    so the hand version is gone (it lives on in the benchmark, for the comparison).
+
+def expm(m: np.ndarray) -> np.ndarray:
+    """Matrix exponential: Higham's (2005) scaling and squaring with a Padé approximant.
+
+    scipy.linalg.expm uses its successor (Al-Mohy & Higham, 2009); tests compare the two.
+    It is written in numpy so that the simulator, which discretises its plant and link with
+    it when a run starts, does not import scipy.linalg: that import is 0.2 s, a third of a
+    short `run` (issue 14). benchmarks/bench_lti.py times both on the sizes used here.
     """
-    return linalg.expm(m)
+    a = np.asarray(m, dtype=float)
+    n = a.shape[0]
+    eye = np.eye(n)
+    if n == 0:
+        return eye
+    norm = float(np.max(np.sum(np.abs(a), axis=0)))
+    if not math.isfinite(norm):
+        raise ValueError("expm of a matrix with a non-finite entry")
+    a2 = a @ a
+    for degree, theta in _PADE_THETA:
+        if norm <= theta:
+            b = _PADE_B[degree]
+            powers = [eye, a2]
+            while len(powers) <= degree // 2:
+                powers.append(powers[-1] @ a2)
+            u = a @ sum(b[2 * j + 1] * powers[j] for j in range(len(powers)))
+            v = sum(b[2 * j] * powers[j] for j in range(len(powers)))
+            return np.linalg.solve(v - u, v + u)
+    # a badly scaled matrix (a stiff contact beside a slow link: 1-norm 1e9, eigenvalues below 30)
+    # would take ~28 squarings, which lose all accuracy: balanced, it needs two or three
+    balanced, d = _balance(a)
+    balanced_norm = float(np.max(np.sum(np.abs(balanced), axis=0)))
+    if balanced_norm < norm / 4.0:
+        return d[:, None] * expm(balanced) / d[None, :]
+    squarings = max(0, math.ceil(math.log2(norm / _PADE_THETA_13)))
+    scale = 2.0**-squarings
+    a, a2 = a * scale, a2 * (scale * scale)
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    b = _PADE_B[13]
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
+    r = np.linalg.solve(v - u, v + u)
+    for _ in range(squarings):
+        r = r @ r
+    return r
+
+
+def _balance(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(D⁻¹AD, d): Parlett & Reinsch's balancing, D = diag(d) of powers of 2 (so exact), which
+    evens each state's row and column 1-norms (LAPACK's dgebal without the permutations)."""
+    a = a.copy()
+    n = a.shape[0]
+    d = np.ones(n)
+    for _ in range(64):
+        converged = True
+        for i in range(n):
+            col = float(np.sum(np.abs(a[:, i])) - abs(a[i, i]))
+            row = float(np.sum(np.abs(a[i, :])) - abs(a[i, i]))
+            if col == 0.0 or row == 0.0:
+                continue  # an input column or an integrator's row: nothing to even out
+            total, f = col + row, 1.0
+            while col < row / 2.0:
+                col, row, f = col * 2.0, row / 2.0, f * 2.0
+            while col >= row * 2.0:
+                col, row, f = col / 2.0, row * 2.0, f / 2.0
+            if col + row < 0.95 * total:
+                converged = False
+                d[i] *= f
+                a[:, i] *= f
+                a[i, :] /= f
+        if converged:
+            break
+    return a, d
 
 
 def tf2ss(num: Sequence[float], den: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -127,13 +127,32 @@ def dotted(path: tuple) -> str:
     return out or "(document)"
 
 
+# libyaml's parser when PyYAML was built with it: 1 ms for the rig file against 15 ms, and every
+# command parses the rig and the protocol (the run summary parses them again from the run file)
+_FAST_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _compose_and_construct(text: str, source: str, loader_class: type) -> tuple[Any, Any]:
+    """The node tree (for the line numbers) and the data built from that same tree: one parse."""
+    loader = loader_class(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, None
+        _check_size(node, source)  # before anything walks the tree: aliases expand as it is walked
+        return node, loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
 def parse_yaml_text(text: str, source: str) -> LoadedYaml:
     """Parse YAML text safely; raise InputErrors naming file and line on any syntax problem."""
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        if node is not None:
-            _check_size(node, source)  # before anything walks the tree: aliases expand as it is walked
-        data = yaml.safe_load(text)
+        try:
+            node, data = _compose_and_construct(text, source, _FAST_LOADER)
+        except yaml.YAMLError:
+            # libyaml words its complaints differently: the messages users see are PyYAML's
+            node, data = _compose_and_construct(text, source, yaml.SafeLoader)
     except RecursionError:
         raise InputErrors([f"{source}:1: (document): nested too deeply to read"]) from None
     except yaml.MarkedYAMLError as exc:

@@ -73,6 +73,27 @@ def test_expm_matches_a_diagonalised_exponential():
     np.testing.assert_allclose(lti.expm(m), expected, rtol=1e-13)
 
 
+@pytest.mark.parametrize("norm", [1e-6, 1e-2, 0.2, 0.9, 2.0, 5.0, 40.0, 300.0])
+@pytest.mark.parametrize("n", [1, 2, 3, 5])
+def test_expm_matches_scipy_at_every_pade_degree_and_with_squarings(n, norm):
+    """Each 1-norm band picks another Padé degree (3, 5, 7, 9, 13) or squarings: each against scipy."""
+    from scipy import linalg
+
+    rng = np.random.default_rng(n)
+    for _ in range(10):
+        m = rng.normal(size=(n, n)) - np.eye(n)  # mostly stable, as the plants are
+        m *= norm / np.max(np.sum(np.abs(m), axis=0))
+        expected = linalg.expm(m)
+        scale = np.max(np.abs(expected))
+        # the exponential's own condition grows with the norm: so does what two good algorithms differ by
+        np.testing.assert_allclose(lti.expm(m), expected, rtol=0, atol=1e-13 * max(1.0, norm) * scale)
+
+
+def test_expm_refuses_a_non_finite_matrix():
+    with pytest.raises(ValueError, match="non-finite"):
+        lti.expm(np.array([[0.0, np.nan], [0.0, 0.0]]))
+
+
 @pytest.mark.parametrize("num, den", [(PAPER_NUM, PAPER_DEN), (THIRD_NUM, THIRD_DEN)])
 @pytest.mark.parametrize("ts", [1e-3, 1e-2])
 def test_discretise_zoh_without_delay_matches_cont2discrete(num, den, ts):
@@ -304,3 +325,21 @@ def test_tf2ss_is_scipys_realisation(num, den):
     for got, want in zip(lti.tf2ss(num, den), signal.tf2ss(num, den)):
         assert got.shape == want.shape
         np.testing.assert_allclose(got, want, rtol=1e-15, atol=1e-15)
+
+
+def test_expm_of_a_badly_scaled_stiff_matrix_matches_an_ode_solution():
+    """The z-width loop's Van Loan matrix: 1-norm 1e9 (a stiff contact beside a slow link) with
+    eigenvalues below 30. Plain scaling and squaring loses every digit on it; balanced it does not."""
+    from scipy.integrate import solve_ivp
+
+    m = np.zeros((5, 5))
+    m[0, :] = [-4.808e-01, -8.634e01, 0.0, 0.0, 2.0e-03]
+    m[1, 0] = m[2, 3] = 2.0e-03
+    m[3, :] = [4.314e06, 9.944e08, -2.409e04, -2.600e-01, 4.314e01]
+    exact = np.column_stack(
+        [
+            solve_ivp(lambda _t, x: m @ x, (0.0, 1.0), np.eye(5)[:, j], method="Radau", rtol=1e-12, atol=1e-14).y[:, -1]
+            for j in range(5)
+        ]
+    )
+    np.testing.assert_allclose(lti.expm(m), exact, rtol=0, atol=1e-9 * np.max(np.abs(exact)))
