@@ -15,7 +15,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from . import __version__, kinds
@@ -144,8 +143,7 @@ def verify_samples(run: RunData, allow_modified: bool = False) -> str | None:
     that are not finite are refused whatever allow_modified says: no sensor reads NaN.
     """
     for name in ANALYSED_CHANNELS:
-        data = run.samples.get(name)
-        bad = 0 if data is None else int(data.size - np.count_nonzero(np.isfinite(data)))
+        bad = run.nonfinite(name)  # counted while the file was read, for a run read a block at a time
         if bad:
             raise InputError(
                 f"{run.path}: {bad} samples of {name} are not finite numbers (NaN or infinite): no sensor "

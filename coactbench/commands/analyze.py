@@ -31,7 +31,7 @@ def _pending_runs(folder: Path) -> tuple[list[Path], list[str]]:
     pending, bad = [], []
     for p in run_files_in(folder):
         try:
-            if not analysis_is_current(read_run(p, with_truth=False)):
+            if not analysis_is_current(read_run(p, with_truth=False, channels=())):
                 pending.append(p)
         except InputError as exc:
             bad.append(str(exc))
@@ -70,7 +70,7 @@ def analyze(
         # check every file before writing anything, so bad input leaves no partial work; then read
         # them again one at a time, so a folder of long runs never sits in memory at once
         for path in run_files:
-            verify_samples(read_run(path, with_truth=False), allow_modified)
+            verify_samples(read_run(path, with_truth=False, channels=()), allow_modified)
         paths = list(run_files)
     else:
         paths, bad = _pending_runs(Path("runs"))
@@ -154,7 +154,9 @@ class Analysed:
 
 
 def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAnalysis]:
-    run = read_run(path, with_truth=False)  # the analysis never looks at the simulator's truth
+    # the analysis never looks at the simulator's truth; the samples are hashed and checked a block at a time,
+    # and the kind reads the channels it uses when it uses them (a long run is never read whole)
+    run = read_run(path, with_truth=False, channels=())
     try:
         analysis = analyze_run(run, allow_modified)
     except ValueError as exc:

@@ -54,13 +54,23 @@ class TrackLink:
 
 
 def contact_mask(
-    samples: dict, max_clearance_deg: float, resolution_deg: float, sample_hz: float, margin_s: float = CONTACT_MARGIN_S
+    run, max_clearance_deg: float, resolution_deg: float, sample_hz: float, margin_s: float = CONTACT_MARGIN_S
 ) -> tuple[np.ndarray, int]:
-    """Samples within margin_s of a contact (the shared contact rule), and the number of contacts."""
-    from ..analysis.contact import contact_intervals
+    """Samples within margin_s of a contact (the shared contact rule), and the number of contacts.
 
-    intervals = contact_intervals(samples["link"] - samples["constraint"], max_clearance_deg, resolution_deg)
-    near = np.zeros(samples["t"].size, dtype=bool)
+    The gap is taken a block of rows at a time (`contact_intervals_in_blocks`): only the mask,
+    a byte a sample, is held whole.
+    """
+    from ..analysis.backdrive import BLOCK_ROWS
+    from ..analysis.contact import contact_intervals_in_blocks
+
+    n, link, constraint = run.n, run.column("link"), run.column("constraint")
+    gaps = (
+        np.asarray(link[a : a + BLOCK_ROWS], dtype=float) - np.asarray(constraint[a : a + BLOCK_ROWS], dtype=float)
+        for a in range(0, n, BLOCK_ROWS)
+    )
+    intervals = contact_intervals_in_blocks(gaps, max_clearance_deg, resolution_deg)
+    near = np.zeros(n, dtype=bool)
     margin = int(round(margin_s * sample_hz))
     for start, end in intervals:
         near[max(start - margin, 0) : end + margin] = True
@@ -137,20 +147,22 @@ class FreeSpace(Kind):
         return RandomMotionHand(model, seed)
 
     def analyze(self, run, model: FreeSpaceProtocol, rig) -> Analyzed:
-        from ..analysis.backdrive import backdrive_analysis
+        from ..analysis.backdrive import backdrive_analysis_in_blocks
         from ..analysis.inertia import apparent_mass_kg
+        from ..storage.layout import FORCE_COLUMNS
 
-        s = run.samples
-        force = s["force"][:, rig.force_sensor.axis_index]
+        # the channels a block at a time (run.column reads a file-backed run's rows as sliced): an hour at
+        # 1 kHz is 29 MB a channel, and the analysis needs four of them and a dozen filtered copies
+        force = run.column(FORCE_COLUMNS[rig.force_sensor.axis_index])
         constraint_known = not any(e.code == "absent_channel" and "constraint_deg" in e.values for e in run.events)
         near, contacts = (
-            contact_mask(s, rig.geometry.max_clearance_deg, rig.link_encoder.resolution_deg, model.sample_hz)
+            contact_mask(run, rig.geometry.max_clearance_deg, rig.link_encoder.resolution_deg, model.sample_hz)
             if constraint_known
-            else (np.zeros(s["t"].size, bool), None)
+            else (np.zeros(run.n, bool), None)
         )
-        a = backdrive_analysis(
-            s["t"],
-            s["link"],
+        a = backdrive_analysis_in_blocks(
+            run.column("t"),
+            run.column("link"),
             force,
             rig.geometry.link_radius_m,
             free_space=~near,
@@ -264,14 +276,16 @@ class RandomMotionHand(Hand):
 
 def _force_figure(ctx, prefix: str, kind: FreeSpace):
     from ..report.plotting import C_MODEL, C_OUT, C_PAPER, finish, legend_below, new_figure, thin
+    from ..storage.layout import FORCE_COLUMNS
 
-    s = ctx.run.samples
-    t = s["t"]
-    force = s["force"][:, ctx.force_axis]
+    # min/max envelopes read a block at a time: the same points as thinning the whole channels
+    run = ctx.run
+    t = run.column("t")
+    force = run.column(FORCE_COLUMNS[ctx.force_axis])
     f_max, f_rms = ctx.number("back_driving_force_max_n"), ctx.number("back_driving_force_rms_n")
     fig = new_figure(4.4)
     ax_l, ax_f = fig.subplots(2, 1, sharex=True, height_ratios=[1.2, 2])
-    tt, ll, cc = thin(t, s["link"], s["constraint"])
+    tt, ll, cc = thin(t, run.column("link"), run.column("constraint"))
     ax_l.plot(tt, ll, color=C_OUT, lw=0.9, label="link (top)")
     ax_l.plot(tt, cc, color=C_MODEL, lw=0.8, ls="--", label="constraint (top)")
     ax_l.set_ylabel("angle (deg)")
@@ -298,28 +312,32 @@ def _force_figure(ctx, prefix: str, kind: FreeSpace):
 
 
 def _friction_figure(ctx, prefix: str):
-    from scipy.signal import savgol_filter
-
-    from ..analysis.backdrive import tip_kinematics
+    from ..analysis.backdrive import tip_kinematics_at
     from ..report.plotting import C_FORCE, C_MODEL, even_pick, finish, fmt, legend_below, new_figure
+    from ..storage.layout import FORCE_COLUMNS
 
-    s = ctx.run.samples
-    t = s["t"]
-    force = s["force"][:, ctx.force_axis]
-    # the regression's own view: Savitzky-Golay velocity, acceleration and force on one kernel
+    run = ctx.run
+    # the regression's own view: Savitzky-Golay velocity, acceleration and force on one kernel, computed
+    # a block at a time at the samples drawn only (the values the whole record's filters give there)
     window_s = ctx.number("friction_fit_window_s") or 0.05
-    v, acc, window = tip_kinematics(t, s["link"], ctx.link_radius_m, smoothing_window_s=window_s)
-    smooth = savgol_filter(force, window, 3, mode="interp") if force.size > window else force
-    mass = ctx.number("apparent_mass_kg")
-    friction = smooth - (mass or 0.0) * acc
-    near, _ = contact_mask(s, ctx.max_clearance_deg, ctx.resolution_deg, 1.0 / ctx.sample_period_s)
+    near, _ = contact_mask(run, ctx.max_clearance_deg, ctx.resolution_deg, 1.0 / ctx.sample_period_s)
     idx = np.nonzero(~near)[0]
     idx = idx[even_pick(idx.size)]
+    v, acc, smooth, _ = tip_kinematics_at(
+        run.column("t"),
+        run.column("link"),
+        run.column(FORCE_COLUMNS[ctx.force_axis]),
+        idx,
+        ctx.link_radius_m,
+        smoothing_window_s=window_s,
+    )
+    mass = ctx.number("apparent_mass_kg")
+    friction = smooth - (mass or 0.0) * acc
     fig = new_figure(4.0)
     ax = fig.add_subplot()
     ax.plot(
-        v[idx],
-        friction[idx],
+        v,
+        friction,
         ls="none",
         marker=".",
         ms=2.0,
@@ -329,7 +347,7 @@ def _friction_figure(ctx, prefix: str):
     )
     fc, b = ctx.number("coulomb_friction_n"), ctx.number("viscous_damping_n_s_per_m")
     if fc is not None or b is not None:
-        vmax = float(np.max(np.abs(v[idx]))) if idx.size else 0.1
+        vmax = float(np.max(np.abs(v))) if idx.size else 0.1
         grid = np.linspace(-vmax, vmax, 401)
         ax.plot(
             grid,

@@ -19,6 +19,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 from jinja2 import Environment, PackageLoader, StrictUndefined
 from markupsafe import Markup
@@ -37,6 +38,7 @@ from ..storage import (
     timing_stats,
     write_text_atomic,
 )
+from ..storage.reader import Samples
 from .plotting import FigureContext, FigureSvg, Table
 
 MAX_EVENTS = 200
@@ -79,7 +81,8 @@ def load_report_run(run_path: Path | str, allow_modified: bool = False) -> Repor
     """A run with its current analysis, its samples verified (analyze.verify_samples); InputError (one
     line) when the analysis is missing or stale, or the samples are not the ones recorded."""
     run_path = Path(run_path)
-    run = read_run(run_path, with_truth=False)
+    # hashed and checked a block at a time; the figures read the channels they draw, when they draw them
+    run = read_run(run_path, with_truth=False, channels=())
     integrity = verify_samples(run, allow_modified)
     doc = read_analysis_file(run_path)
     if doc is None:
@@ -98,7 +101,7 @@ def analyzed_runs_in(folder: Path) -> tuple[list[Path], list[Path]]:
     other: list[Path] = []
     for path in run_files_in(folder):
         try:
-            current = analysis_is_current(read_run(path, with_truth=False))
+            current = analysis_is_current(read_run(path, with_truth=False, channels=()))
         except InputError:  # an unreadable run file
             current = False
         (good if current else other).append(path)
@@ -432,6 +435,8 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
     ctx = FigureContext(run=run, results=results, rig=rig, protocol=protocol)
     spec = kinds.get(kind)
     figures: list[FigureSvg] = spec.figures(ctx, anchor) if spec is not None else []
+    if isinstance(run.samples, Samples):
+        run.samples.clear()  # channels the figures read whole are read again if asked for: not kept for every run
     status = run.status
     events = [{"t": f"{e.t:.3f}", "level": e.level, "message": e.message} for e in run.events[:MAX_EVENTS]]
     return {
@@ -466,13 +471,10 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
 def provenance(item: ReportRun, kind: str, rig: dict[str, Any], protocol: dict[str, Any]) -> list[tuple[str, str]]:
     """Where a run and its analysis came from, as (what, text) rows."""
     run, doc, a = item.run, item.analysis, item.run.attrs
-    timing = timing_stats(run.samples["tick_late"])
+    timing = timing_stats(np.asarray(run.column("tick_late")))  # read for this, not kept
     sample_hz = a.get("sample_hz") or protocol.get("sample_hz")
-    duration = (
-        float(run.samples["t"][-1] - run.samples["t"][0]) + (1.0 / float(sample_hz) if sample_hz else 0.0)
-        if run.n
-        else 0.0
-    )
+    t = run.column("t")
+    duration = float(t[-1] - t[0]) + (1.0 / float(sample_hz) if sample_hz else 0.0) if run.n else 0.0
     rows = [
         ("run file", item.path.name),
         ("run id", _text(a.get("run_id"))),

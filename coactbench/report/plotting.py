@@ -119,26 +119,59 @@ class FigureContext:
 # ----------------------------------------------------------------------------- helpers
 
 
-def thin(t: np.ndarray, *ys: np.ndarray, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, ...]:
+# rows the thinning reads at a time from a run's file-backed channels (storage.reader.Column)
+READ_ROWS = 1 << 16
+
+
+def thin(t: Any, *ys: Any, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, ...]:
     """At most max_points of (t, y...) for a line plot: per bucket the first sample and each series' min and max.
 
     With several series the extremes of each are kept (at their own times), so every line
-    still reaches its true peaks.
+    still reaches its true peaks: the min/max envelope draws as the whole trace does. The series
+    are arrays or anything sliced by rows (a run's `column`), read READ_ROWS rows at a time, so a
+    long run is thinned without being read whole; the points kept are the same either way.
     """
-    t = np.asarray(t, dtype=float)
-    ys = tuple(np.asarray(y, dtype=float) for y in ys)
-    n = t.size
+    n = len(t)
     if n <= max_points:
-        return (t, *ys)
+        return tuple(np.asarray(c[0:n], dtype=float) for c in (t, *ys))
     per_bucket = 1 + 2 * len(ys)
     buckets = max(1, max_points // per_bucket)
     edges = np.linspace(0, n, buckets + 1).astype(int)
     keep = [edges[:-1]]
     for y in ys:
-        for pick in (np.argmin, np.argmax):
-            keep.append(np.array([a + int(pick(y[a:b])) for a, b in itertools.pairwise(edges) if b > a]))
+        lows, highs = [], []
+        for a0, b0, block in _bucket_groups(y, edges):
+            for a, b in itertools.pairwise(edges[a0 : b0 + 1]):
+                if b > a:
+                    lows.append(a + int(np.argmin(block[a - edges[a0] : b - edges[a0]])))
+                    highs.append(a + int(np.argmax(block[a - edges[a0] : b - edges[a0]])))
+        keep += [np.array(lows, dtype=int), np.array(highs, dtype=int)]
     idx = np.unique(np.concatenate(keep + [np.array([n - 1])]))
-    return (t[idx], *(y[idx] for y in ys))
+    return tuple(_take(c, idx) for c in (t, *ys))
+
+
+def _bucket_groups(y: Any, edges: np.ndarray):
+    """(first bucket, one past the last, their rows) for runs of whole buckets of about READ_ROWS rows."""
+    i, last = 0, edges.size - 1
+    while i < last:
+        j = i + 1
+        while j < last and edges[j + 1] - edges[i] <= READ_ROWS:
+            j += 1
+        yield i, j, np.asarray(y[int(edges[i]) : int(edges[j])], dtype=float)
+        i = j
+
+
+def _take(column: Any, idx: np.ndarray) -> np.ndarray:
+    """column[idx] for sorted indices, reading the rows READ_ROWS at a time."""
+    if isinstance(column, np.ndarray):
+        return np.asarray(column[idx], dtype=float)
+    out = np.empty(idx.size)
+    for start in range(0, len(column), READ_ROWS):
+        lo, hi = np.searchsorted(idx, [start, start + READ_ROWS])
+        if hi > lo:
+            block = np.asarray(column[start : start + READ_ROWS], dtype=float)
+            out[lo:hi] = block[idx[lo:hi] - start]
+    return out
 
 
 def even_pick(n: int, max_points: int = MAX_SCATTER_POINTS) -> np.ndarray:

@@ -1,7 +1,11 @@
 """Reading run files: everything but the runner and the importer reads runs through here.
 
 `read_run` loads a whole file into a `RunData` (attributes, protocol and rig text, sample
-channels with their units, events, and the simulator's truth when present). `open_run_file`
+channels with their units, events, and the simulator's truth when present). Given `channels`,
+it reads only those whole, and hashes and checks every channel a block of READ_BLOCK_ROWS rows
+at a time, so that a long run need not sit in memory (issue 14): another channel is read whole
+the first time `samples[name]` asks for it, and `RunData.column` gives a channel (or one axis of
+the force, `force_x`...) that reads from the file only the rows it is sliced to. `open_run_file`
 also opens a file whose writer was killed: such a file still says it is open for writing,
 and is opened the way a SWMR reader would. `samples_sha256` recomputes the hash the writer
 stores (the SHA-256 over the SHA-256 digests of t, command, constraint, link, force and mode,
@@ -26,6 +30,7 @@ import hashlib
 import json
 import math
 import re
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +42,7 @@ from ..errors import InputError
 from .layout import (
     CHANNELS,
     COMMITTED_WORDS,
+    FORCE_COLUMNS,
     FORMAT,
     FORMAT_VERSION,
     HASHED,
@@ -62,9 +68,86 @@ class Event:
     values: dict[str, float] = field(default_factory=dict)
 
 
+# rows a streaming read takes at a time: 65 536 rows of the widest channel (the force, 3 x 8 bytes) are 1.5 MB
+READ_BLOCK_ROWS = 1 << 16
+
+
+class Samples(dict):
+    """A run's sample channels: those read when the file was read, and any other read whole on first use.
+
+    `samples[name]` of a channel not read yet reads it (and keeps it); `in`, `get` and iteration
+    see only the channels read so far.
+    """
+
+    def __init__(self, loaded: dict[str, np.ndarray], loader: Callable[[str], np.ndarray] | None = None):
+        super().__init__(loaded)
+        self._loader = loader
+
+    def __missing__(self, name: str) -> np.ndarray:
+        if self._loader is None:
+            raise KeyError(name)
+        value = self._loader(name)
+        self[name] = value
+        return value
+
+
+@dataclass(frozen=True)
+class SampleScan:
+    """What a streaming read found over every sample row: the samples' SHA-256 (as the writer defines it)
+    and, per floating-point channel, how many values are not finite numbers."""
+
+    sha256: str
+    nonfinite: dict[str, int]
+
+
+class Column:
+    """One channel of a run file (or one axis of the force), read from the file only as far as it is sliced.
+
+    `column[a:b]` reads rows a..b (one HDF5 read of those rows, opened for it: the file is
+    never held open between reads); `np.asarray(column)` reads it whole. Rows past the run's
+    `n` (fill values of a failed write) are never read.
+    """
+
+    def __init__(self, path: Path, name: str, n: int, axis: int | None = None):
+        self.path, self.name, self.n, self.axis = path, name, n, axis
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def shape(self) -> tuple[int]:
+        return (self.n,)
+
+    @property
+    def size(self) -> int:
+        return self.n
+
+    def __getitem__(self, key: slice | int) -> Any:
+        if isinstance(key, slice):
+            start, stop, step = key.indices(self.n)
+            data = self._read(start, max(stop, start))
+            return data if step == 1 else data[::step]
+        index = int(key) + (self.n if int(key) < 0 else 0)
+        if not 0 <= index < self.n:
+            raise IndexError(f"row {key} of {self.n}")
+        return self._read(index, index + 1)[0]
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        data = self._read(0, self.n)
+        return data if dtype is None else data.astype(dtype, copy=False)
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        try:
+            with open_run_file(self.path) as f:
+                ds = f["samples"][self.name]
+                return ds[start:stop] if self.axis is None else ds[start:stop, self.axis]
+        except (OSError, KeyError, RuntimeError) as exc:
+            raise InputError(f"{self.path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
+
+
 @dataclass
 class RunData:
-    """A run file read into memory."""
+    """A run file read into memory (or, read with `channels`, the channels asked for and the rest on demand)."""
 
     path: Path
     attrs: dict[str, Any]
@@ -78,6 +161,8 @@ class RunData:
     left_open: bool = False  # still flagged open for write: plain HDF5 tools refuse it, `recover` copies it
     unwritten_rows: int = 0  # rows inside the datasets' extent that never reached the file (a failed write)
     final_form: bool = True  # the root attributes hold the final status (else the durable record does)
+    rows: int | None = None  # the sample rows (None: as many as samples["t"] holds)
+    scan: SampleScan | None = None  # the hash and non-finite counts a streaming read found
 
     @property
     def status(self) -> str:
@@ -85,15 +170,37 @@ class RunData:
 
     @property
     def n(self) -> int:
-        return int(self.samples["t"].shape[0])
+        return int(self.samples["t"].shape[0]) if self.rows is None else self.rows
 
     def computed_samples_sha256(self) -> str:
-        return samples_sha256(self.samples)
+        return self.scan.sha256 if self.scan is not None else samples_sha256(self.samples)
 
     @property
     def samples_sha256(self) -> str:
         """The recorded hash, or, for a file its writer never closed, the hash of what it holds."""
         return str(self.attrs.get("samples_sha256") or self.computed_samples_sha256())
+
+    def nonfinite(self, name: str) -> int:
+        """How many values of a floating-point channel are not finite numbers (NaN, infinite)."""
+        if self.scan is not None and name in self.scan.nonfinite:
+            return self.scan.nonfinite[name]
+        data = self.samples[name]
+        return int(data.size - np.count_nonzero(np.isfinite(data)))
+
+    def column(self, name: str) -> Any:
+        """A channel, or one axis of the force (`force_x`, `force_y`, `force_z`), as an array or a `Column`.
+
+        The array when the channel is in memory; otherwise a `Column` that reads from the file
+        only the rows it is sliced to (a run read with `channels`).
+        """
+        axis = FORCE_COLUMNS.index(name) if name in FORCE_COLUMNS else None
+        base = "force" if axis is not None else name
+        if dict.__contains__(self.samples, base) or not isinstance(self.samples, Samples):
+            data = self.samples[base]
+            return data if axis is None else data[:, axis]
+        if base not in {c for c, *_ in CHANNELS}:
+            raise KeyError(name)
+        return Column(self.path, base, self.n, axis)
 
 
 def samples_sha256(samples: dict[str, np.ndarray]) -> str:
@@ -270,20 +377,54 @@ def read_attrs(path: Path | str) -> dict[str, Any]:
         return {**attrs, **record.attrs} if record is not None else attrs
 
 
-def read_run(path: Path | str, *, with_truth: bool = True) -> RunData:
-    """Read a whole run file; a foreign or damaged file is an InputError naming it and what is wrong.
+def read_run(path: Path | str, *, with_truth: bool = True, channels: Iterable[str] | None = None) -> RunData:
+    """Read a run file; a foreign or damaged file is an InputError naming it and what is wrong.
 
     Damage the reader meets (a root attribute, a group or a channel missing, a channel of the
     wrong shape, type or length, a part HDF5 cannot read) is one sentence naming the file and
     the part, never an exception from h5py or numpy.
+
+    `channels`: None reads every sample channel whole. Otherwise only those are read whole; the
+    samples' hash and the non-finite counts (`RunData.scan`) are computed over every row a block at
+    a time, and any other channel is read when first asked for (`Samples`, `RunData.column`).
     """
     path = Path(path)
+    wanted = None if channels is None else tuple(channels)
+    unknown = sorted(set(wanted or ()) - {c for c, *_ in CHANNELS})
+    if unknown:  # a caller's mistake, not the file's
+        raise ValueError(f"not sample channels: {', '.join(unknown)}")
     with open_run_file(path) as f:
         attrs = _root_attrs(f, path)
         try:
-            return _read_body(f, path, attrs, with_truth)
+            return _read_body(f, path, attrs, with_truth, wanted)
         except (OSError, KeyError, RuntimeError) as exc:  # HDF5 could not read a part the checks let through
             raise InputError(f"{path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
+
+
+def _scan(g: h5py.Group, n: int) -> SampleScan:
+    """The samples' SHA-256 and non-finite counts over rows 0..n, READ_BLOCK_ROWS rows at a time.
+
+    The same digest as `samples_sha256` of the whole arrays: each channel's SHA-256 is fed its
+    rows in order, as little-endian bytes of the channel's layout type.
+    """
+    outer = hashlib.sha256()
+    nonfinite: dict[str, int] = {}
+    for name, dtype, _, _ in CHANNELS:
+        ds = g[name]
+        inner = hashlib.sha256()
+        bad = 0
+        floating = np.issubdtype(ds.dtype, np.floating)
+        for start in range(0, n, READ_BLOCK_ROWS):
+            block = ds[start : min(start + READ_BLOCK_ROWS, n)]
+            if name in HASHED:
+                inner.update(np.ascontiguousarray(block, dtype=dtype).tobytes())
+            if floating:
+                bad += int(block.size - np.count_nonzero(np.isfinite(block)))
+        if name in HASHED:
+            outer.update(inner.digest())
+        if floating:
+            nonfinite[name] = bad
+    return SampleScan(outer.hexdigest(), nonfinite)
 
 
 def _group(f: h5py.File, path: Path, name: str, what: str) -> h5py.Group:
@@ -307,6 +448,11 @@ def _yaml_text(f: h5py.File, path: Path, name: str, what: str) -> str:
 
 def _channel(g: h5py.Group, path: Path, where: str, name: str, dtype: str, shape: tuple[int, ...]) -> np.ndarray:
     """A channel's data, checked against the layout: a dataset, one row per sample of its per-row shape, numbers."""
+    return _checked(g, path, where, name, dtype, shape)[...]
+
+
+def _checked(g: h5py.Group, path: Path, where: str, name: str, dtype: str, shape: tuple[int, ...]) -> h5py.Dataset:
+    """A channel's dataset, checked against the layout as `_channel` says, its data not read."""
     if name not in g:
         raise InputError(f"{path}: damaged run file: {where}/{name} is missing")
     ds = g[name]
@@ -320,10 +466,12 @@ def _channel(g: h5py.Group, path: Path, where: str, name: str, dtype: str, shape
     if ds.ndim != 1 + len(shape) or tuple(ds.shape[1:]) != shape:
         rows = "(n,)" if not shape else f"(n, {', '.join(map(str, shape))})"
         raise InputError(f"{path}: damaged run file: {where}/{name} has shape {ds.shape}, not {rows}")
-    return ds[...]
+    return ds
 
 
-def _read_body(f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool) -> RunData:
+def _read_body(
+    f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool, channels: tuple[str, ...] | None
+) -> RunData:
     protocol_yaml = _yaml_text(f, path, "protocol", "the protocol the run was made from")
     rig_yaml = _yaml_text(f, path, "rig", "the rig the run was made on")
     g = _group(f, path, "samples", "the sample channels")
@@ -332,11 +480,13 @@ def _read_body(f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool
     record = None if finished else durable_record(f)
     if record is not None:
         attrs.update(record.attrs)
-    samples, units = {}, {}
+    samples, units, lengths = {}, {}, {}
     for name, dtype, shape, unit in CHANNELS:
-        samples[name] = _channel(g, path, "/samples", name, dtype, shape)
+        ds = _checked(g, path, "/samples", name, dtype, shape)  # every channel checked, read or not
+        lengths[name] = ds.shape[0]
+        if channels is None or name in channels:
+            samples[name] = ds[...]
         units[name] = _text(g[name].attrs.get("units", unit))
-    lengths = {k: v.shape[0] for k, v in samples.items()}
     extent = min(lengths.values())  # a killed writer may leave channels uneven
     if finished and len(set(lengths.values())) > 1:
         # a writer that finished wrote every channel whole: uneven channels are damage, not a kill
@@ -345,6 +495,21 @@ def _read_body(f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool
     # rows past the committed count are fill values HDF5 put in the grown extent, never data
     n = min(extent, record.rows) if record is not None else extent
     samples = {k: v[:n] for k, v in samples.items()}
+    scan = None
+    if channels is not None:
+        scan = _scan(g, n)
+        layout = {name: (dtype, shape) for name, dtype, shape, _ in CHANNELS}
+
+        def load(name: str) -> np.ndarray:
+            if name not in layout:
+                raise KeyError(name)
+            with open_run_file(path) as again:
+                try:
+                    return _channel(again["samples"], path, "/samples", name, *layout[name])[:n]
+                except (OSError, KeyError, RuntimeError) as exc:
+                    raise InputError(f"{path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
+
+        samples = Samples(samples, load)
     truth = {}
     if with_truth and "truth" in f:
         tg = _group(f, path, "truth", "the simulator's noise-free states")
@@ -374,6 +539,8 @@ def _read_body(f: h5py.File, path: Path, attrs: dict[str, Any], with_truth: bool
         left_open=bool(f.swmr_mode),
         unwritten_rows=max(extent - n, 0),
         final_form=record is None and attrs.get("status") != "running",
+        rows=None if channels is None else n,
+        scan=scan,
     )
 
 

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import signal
 
-from coactbench.analysis.backdrive import backdrive_analysis, tip_kinematics
+from coactbench.analysis.backdrive import (
+    backdrive_analysis,
+    backdrive_analysis_in_blocks,
+    tip_kinematics,
+    tip_kinematics_at,
+)
 from coactbench.analysis.inertia import apparent_mass_kg
 
 from ._synthetic import COUNT_DEG, quantise
@@ -138,3 +144,84 @@ def test_a_short_record_keeps_a_window_that_fits():
     t, link, force, _, _ = _motion(duration_s=0.5)
     result = backdrive_analysis(t, link, force, RADIUS_M, resolution_deg=COUNT_DEG)
     assert result.regression_window_s < 0.5
+
+
+class _Rows:
+    """A channel that can only be sliced (as the reader's file-backed columns are): it records each read's
+    length and refuses to be turned into a whole array."""
+
+    def __init__(self, data):
+        self.data, self.reads = np.asarray(data), []
+
+    def __len__(self):
+        return self.data.size
+
+    def __getitem__(self, key):
+        assert isinstance(key, slice)
+        out = self.data[key]
+        self.reads.append(out.size)
+        return out
+
+    def __array__(self, *_, **__):
+        raise AssertionError("read whole")
+
+
+# the regression is solved from block QR factors: the whole record's least squares to rounding
+REGRESSION = ("coulomb_friction_n", "viscous_damping_n_s_per_m", "apparent_mass_kg")
+
+
+@pytest.mark.parametrize("block_rows", [3000, 65536])
+@pytest.mark.parametrize(
+    "options",
+    [{}, {"resolution_deg": COUNT_DEG}, {"resolution_deg": COUNT_DEG, "regression_window_s": 0.1}],
+    ids=["plain", "chosen-window", "given-window"],
+)
+def test_the_analysis_in_blocks_is_the_whole_records(block_rows, options):
+    t, link, force, _, _ = _motion(duration_s=90.0)
+    mask = np.ones(t.size, bool)
+    mask[30_000:30_500] = mask[61_000:61_040] = False  # two contacts left out, one across a block edge
+    whole = backdrive_analysis(t, link, force, RADIUS_M, free_space=mask, **options)
+    link_rows, force_rows = _Rows(link), _Rows(force)
+    blocks = backdrive_analysis_in_blocks(
+        _Rows(t), link_rows, force_rows, RADIUS_M, free_space=mask, block_rows=block_rows, **options
+    )
+    for name in whole.__dataclass_fields__:
+        got, want = getattr(blocks, name), getattr(whole, name)
+        if name in REGRESSION:
+            assert got == pytest.approx(want, rel=1e-9, abs=0.0), name
+        elif name == "ci95":
+            assert got.keys() == want.keys()
+            for key in want:
+                assert got[key] == pytest.approx(want[key], rel=1e-9, abs=0.0), key
+        elif name == "r_squared":
+            assert got == pytest.approx(want, rel=1e-12), name
+        else:
+            assert got == want, name  # the statistics, windows, counts and peak speed: exactly
+    # by construction no read is longer than a block and its overlap (the 8x window, 401 samples, both sides)
+    assert max(link_rows.reads + force_rows.reads) <= block_rows + 2 * (401 + 4)
+
+
+def test_the_kinematics_at_samples_are_the_whole_records():
+    t, link, force, _, _ = _motion(duration_s=30.0)
+    idx = np.array([0, 3, 1999, 2000, 2001, 15_000, t.size - 2, t.size - 1])
+    v, a, window = tip_kinematics(t, link, RADIUS_M, smoothing_window_s=0.2)
+    smooth = signal.savgol_filter(force, window, 3, mode="interp")
+    v_at, a_at, f_at, window_at = tip_kinematics_at(
+        _Rows(t), _Rows(link), _Rows(force), idx, RADIUS_M, smoothing_window_s=0.2, block_rows=2000
+    )
+    assert window_at == window
+    assert np.array_equal(v_at, v[idx]) and np.array_equal(a_at, a[idx]) and np.array_equal(f_at, smooth[idx])
+
+
+def test_the_analysis_in_blocks_refuses_what_the_whole_one_does():
+    t = np.arange(0.0, 1.0, 0.001)
+    for bad, match in (
+        ((t, np.zeros(t.size - 1), np.zeros(t.size)), "same length"),
+        ((t**2, np.zeros_like(t), np.zeros_like(t)), "uniformly"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            backdrive_analysis_in_blocks(*bad, RADIUS_M)
+        with pytest.raises(ValueError, match=match):
+            backdrive_analysis(*bad, RADIUS_M)
+    with pytest.raises(ValueError, match="no free-space"):
+        backdrive_analysis_in_blocks(t, t, t, RADIUS_M, free_space=np.zeros(t.size, bool))

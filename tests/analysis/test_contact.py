@@ -6,7 +6,14 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coactbench.analysis.contact import BEGIN, END, ContactDetector, contact_intervals, in_contact
+from coactbench.analysis.contact import (
+    BEGIN,
+    END,
+    ContactDetector,
+    contact_intervals,
+    contact_intervals_in_blocks,
+    in_contact,
+)
 
 CLEARANCE, COUNT = 1.62, 0.022
 
@@ -57,3 +64,15 @@ def test_either_side_counts_and_no_contact_is_none():
 )
 def test_streaming_and_array_forms_agree(gaps):
     assert in_contact(np.array(gaps), CLEARANCE, COUNT).tolist() == _streamed(gaps)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.sampled_from([0.0, 1.55, 1.58, 1.6, 1.7, -1.6, -1.7]), min_size=1, max_size=60),
+    st.integers(min_value=1, max_value=7),
+)
+def test_the_intervals_in_blocks_are_the_whole_records(gaps, block):
+    """The detector's state carried across block edges: any split gives the whole record's intervals."""
+    record = np.array(gaps)
+    blocks = (record[a : a + block] for a in range(0, record.size, block))
+    assert contact_intervals_in_blocks(blocks, CLEARANCE, COUNT) == contact_intervals(record, CLEARANCE, COUNT)

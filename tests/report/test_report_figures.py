@@ -173,3 +173,20 @@ def test_held_sample_correction_is_half_a_sample_and_the_holds_sinc():
 
 def test_the_registry_draws_the_figures_this_module_checks():
     assert {"step", "mls", "clearance_sweep", "free_space", "virtual_wall"} <= set(kinds.names())
+
+
+@pytest.mark.parametrize("name", ORDER)
+def test_figures_of_a_run_read_a_block_at_a_time_are_those_of_the_whole_run(analyzed_runs, monkeypatch, name):
+    """Each kind's figures drawn from a run read with its channels on demand (the report's way), its
+    envelopes and kinematics taken a few thousand rows at a time, are the whole arrays' byte for byte."""
+    from coactbench.analysis import backdrive
+    from coactbench.report import build, plotting
+
+    path = analyzed_runs[name]
+    whole = build.ReportRun(path, read_run(path, with_truth=False), build.read_analysis_file(path))
+    drawn_whole = [f["svg"] for f in run_context(0, whole)["figures"]]
+    monkeypatch.setattr(plotting, "READ_ROWS", 3000)
+    monkeypatch.setattr(backdrive, "BLOCK_ROWS", 3000)
+    lazy = load_report_run(path)
+    assert lazy.run.scan is not None  # read a block at a time
+    assert [f["svg"] for f in run_context(0, lazy)["figures"]] == drawn_whole

@@ -419,3 +419,73 @@ def test_each_command_gives_one_error_line_for_a_damaged_file(damaged, tmp_path,
     assert len(lines) == 1 and lines[0].startswith(f"error: {path}: damaged run file: "), captured.err
     assert DAMAGES[name][1] in lines[0]
     assert not out.exists() and not (path.parent / (path.stem + ".analysis.json")).exists()
+
+
+# ---- reading a block at a time (issue 14) ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("block_rows", [7, 4096, 1 << 16])
+def test_a_run_read_by_blocks_hashes_checks_and_reads_as_the_whole_read(example_run, monkeypatch, block_rows):
+    from coactbench.storage import reader
+
+    monkeypatch.setattr(reader, "READ_BLOCK_ROWS", block_rows)
+    path = example_run("free")
+    whole = read_run(path, with_truth=False)
+    lazy = read_run(path, with_truth=False, channels=("t",))
+    assert lazy.n == whole.n and lazy.scan is not None
+    # the hash of the rows fed a block at a time is the whole arrays', and the one the writer recorded
+    assert lazy.computed_samples_sha256() == whole.computed_samples_sha256() == whole.attrs["samples_sha256"]
+    assert {name: lazy.nonfinite(name) for name in ("t", "link", "force")} == {"t": 0, "link": 0, "force": 0}
+    assert set(lazy.samples) == {"t"}  # only what was asked for is read whole
+    for name in ("link", "force_z", "tick_late"):
+        column = lazy.column(name)
+        want = whole.column(name)
+        assert len(column) == whole.n
+        assert np.array_equal(column[10:5000], want[10:5000]) and column[-1] == want[-1]
+        assert np.array_equal(np.asarray(column), want)
+    assert set(lazy.samples) == {"t"}  # columns read rows, never keep them
+    assert np.array_equal(lazy.samples["force"], whole.samples["force"])  # read whole on first use, then kept
+    assert set(lazy.samples) == {"t", "force"}
+
+
+def test_the_block_read_counts_values_that_are_not_numbers(example_run, tmp_path):
+    path = tmp_path / "nan.h5"
+    shutil.copyfile(example_run("step"), path)
+    with h5py.File(path, "r+") as f:
+        f["samples/link"][3] = np.nan
+        f["samples/force"][5, 1] = np.inf
+    run = read_run(path, channels=())
+    assert run.nonfinite("link") == 1 and run.nonfinite("force") == 1 and run.nonfinite("t") == 0
+    assert run.computed_samples_sha256() == read_run(path).computed_samples_sha256() != run.attrs["samples_sha256"]
+
+
+@pytest.mark.parametrize("name", DAMAGES)
+def test_every_structural_defect_is_found_by_the_block_read_too(damaged, name):
+    path = damaged(name)
+    with pytest.raises(InputError) as caught:
+        read_run(path, channels=())  # every channel checked, though none is read whole
+    message = str(caught.value)
+    assert message.startswith(f"{path}: ") and DAMAGES[name][1] in message and "\n" not in message, message
+
+
+def test_a_killed_files_columns_stop_at_its_committed_rows(tmp_path):
+    path = tmp_path / "killed.h5"
+    w = RunWriter(path, attrs={"kind": "step", "name": "k"}, protocol_yaml="kind: step\n", rig_yaml="rig_id: x\n")
+    for k in range(20):
+        w.append(k / 1000, 0.0, 0.0, float(k), (0.0, 0.0, 0.0), 0, 0.0)
+    w.close("complete")
+    with h5py.File(path, "r+") as f:
+        f.attrs["status"], f.attrs["samples_sha256"] = "running", ""
+        del f["recorder"]
+        _truncate("t", 12)(f)
+    run = read_run(path, channels=())
+    assert run.n == 12 and np.array_equal(np.asarray(run.column("link")), np.arange(12.0))
+    assert run.column("link")[5:100].size == 7
+    with pytest.raises(IndexError):
+        run.column("link")[12]
+    assert run.computed_samples_sha256() == read_run(path).computed_samples_sha256()
+
+
+def test_asking_for_a_channel_that_does_not_exist_is_the_callers_mistake(example_run):
+    with pytest.raises(ValueError, match="not sample channels: speed"):
+        read_run(example_run("step"), channels=("t", "speed"))
