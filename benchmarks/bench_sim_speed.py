@@ -1,12 +1,17 @@
-"""Simulated seconds per wall second for each example protocol on the built-in rig.
+"""Simulated seconds per wall second for each example protocol on the built-in rig, the
+block-stepped loop (decision 0019) beside the per-tick loop, both measured in this run.
 
-The goal (issue 2) is >= 50x real time at physics_hz 10 kHz. Printed, never asserted.
-Usage: python benchmarks/bench_sim_speed.py [--physics-hz HZ]
+Two figures per loop: end to end (run_protocol, with the run file's creation and closing and
+the two tare windows), and the loop alone (the wall time between the first and the last
+progress report). The goal (issue 14) is >= 200x real time for every example (the wall >= 120x).
+Printed, never asserted.
+Usage: python benchmarks/bench_sim_speed.py [--physics-hz HZ] [--repeat N]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -17,29 +22,61 @@ from coactbench.rig import load_rig, rig_from_text
 from coactbench.runner import run_protocol
 
 PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
+EXAMPLES = ("step", "mls", "free", "sweep", "wall", "multisine")
+
+
+def _timed(loaded, rig, folder: Path, block: bool, n: int) -> tuple[float, float, float]:
+    """(simulated s, end-to-end wall s, loop-alone x real time) of one run."""
+    marks: list[tuple[float, float]] = []
+    devices = open_devices("sim", rig, loaded.model, 0)
+    start = time.perf_counter()
+    result = run_protocol(
+        loaded,
+        rig,
+        devices,
+        folder / f"{n}.h5",
+        seed=0,
+        block_stepping=block,
+        progress=lambda t, link, force: marks.append((t, time.perf_counter())),
+    )
+    wall = time.perf_counter() - start
+    (t0, w0), (t1, w1) = marks[0], marks[-1]
+    return result.duration_s, wall, (t1 - t0) / (w1 - w0)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--physics-hz", type=float, default=None)
+    parser.add_argument("--repeat", type=int, default=3, help="runs per loop and example; the best is shown")
     args = parser.parse_args()
     rig = load_rig()
     if args.physics_hz:
         rig = rig_from_text(rig.text.replace("physics_hz: 10000", f"physics_hz: {args.physics_hz:g}"))
-    print(f"physics_hz {rig.config.sim.physics_hz:g}")
-    print(f"{'protocol':10s} {'simulated s':>12s} {'wall s':>8s} {'x real time':>12s}")
-    total_sim = total_wall = 0.0
+    print(f"physics_hz {rig.config.sim.physics_hz:g}; load average {os.getloadavg()[0]:.2f}; best of {args.repeat}")
+    print(f"{'':10s} {'':>9s} {'x real time, per tick':>26s}   {'x real time, block':>24s}")
+    print(f"{'protocol':10s} {'sim s':>9s} {'end to end':>13s} {'loop':>12s}   {'end to end':>12s} {'loop':>11s}")
+    totals = {False: [0.0, 0.0], True: [0.0, 0.0]}
+    n = 0
     with tempfile.TemporaryDirectory() as folder:
-        for name in ("step", "mls", "free", "sweep", "wall", "multisine"):
+        for name in EXAMPLES:
             loaded = load_protocol(PROTOCOLS / f"{name}.yaml", rig.config)
-            devices = open_devices("sim", rig, loaded.model, 0)
-            start = time.perf_counter()
-            result = run_protocol(loaded, rig, devices, Path(folder) / f"{name}.h5", seed=0)
-            wall = time.perf_counter() - start
-            total_sim += result.duration_s
-            total_wall += wall
-            print(f"{name:10s} {result.duration_s:12.2f} {wall:8.2f} {result.duration_s / wall:12.1f}")
-    print(f"{'all':10s} {total_sim:12.2f} {total_wall:8.2f} {total_sim / total_wall:12.1f}")
+            row = {}
+            for block in (False, True):
+                best = None
+                for _ in range(args.repeat):
+                    n += 1
+                    sim_s, wall, loop = _timed(loaded, rig, Path(folder), block, n)
+                    if best is None or wall < best[1]:
+                        best = (sim_s, wall, loop)
+                assert best is not None
+                row[block] = best
+                totals[block][0] += best[0]
+                totals[block][1] += best[1]
+            (s, wt, lt), (_, wb, lb) = row[False], row[True]
+            print(f"{name:10s} {s:9.2f} {s / wt:12.1f}x {lt:11.1f}x   {s / wb:11.1f}x {lb:10.1f}x")
+    (s, wt), (_, wb) = totals[False], totals[True]
+    print(f"{'all':10s} {s:9.2f} {s / wt:12.1f}x {'':>12s}   {s / wb:11.1f}x")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

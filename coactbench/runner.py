@@ -16,9 +16,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .analysis.contact import BEGIN, END, ContactDetector
 from .controller import Controller
-from .devices.base import RigDevices, UsmFeedback, ZeroReading
+from .devices.base import BlockSource, RigDevices, UsmFeedback, ZeroReading
 from .errors import DeviceError, InputError, Interrupted, RecorderFault
 from .interrupts import StopRequests
 from .kinds.base import SAFETY_KEYS, CommonProtocol
@@ -122,6 +124,35 @@ class Supervisor:
                     raise SafetyTrip(f"limit: link speed {speed:.0f} deg/s exceeds {lim.max_speed_deg_s:g} deg/s")
             self._link_at_last_command = link_deg
 
+    def quiet(self, link_deg, constraint_deg, setpoint_deg: float, force_n, enabled: bool, late_s: float) -> bool:
+        """Whether check would pass every tick of a block (numpy arrays, its first tick a command
+        tick and late by late_s, the others not late); if so its command tick's link is taken as
+        check takes it. Else the block is judged tick by tick (check), which finds the first
+        tick that fails."""
+        lim = self.limits
+        if not enabled or len(link_deg) == 0 or late_s > self.max_tick_late_s:
+            return False
+        if np.abs(link_deg).max() > lim.angle_range_deg or np.abs(constraint_deg).max() > lim.angle_range_deg:
+            return False
+        fx, fy, fz = force_n[:, 0], force_n[:, 1], force_n[:, 2]
+        if (fx * fx + fy * fy + fz * fz).max() > self._max_force_sq:
+            return False
+        if np.abs(setpoint_deg - constraint_deg).max() > lim.max_following_error_deg:
+            return False
+        first = float(link_deg[0])
+        if self._link_at_last_command is not None:
+            if abs(first - self._link_at_last_command) * self.command_hz > lim.max_speed_deg_s:
+                return False
+        self._link_at_last_command = first
+        return True
+
+
+def _contact_may_change(detector: ContactDetector, gap_deg) -> bool:
+    """Whether ContactDetector.update would report a change at some tick of a block of gaps."""
+    gap = np.abs(gap_deg)
+    th = detector.thresholds
+    return bool((gap < th.off_deg).any() if detector.touching else (gap >= th.on_deg).any())
+
 
 @dataclass(frozen=True)
 class RunResult:
@@ -203,10 +234,16 @@ def run_protocol(
     operator: str = "",
     progress: ProgressFn | None = None,
     progress_every_s: float = 0.05,
+    block_stepping: bool = True,
 ) -> RunResult:
-    """Run one protocol to its end (or its fault) and record it in `path`; returns how it ended."""
+    """Run one protocol to its end (or its fault) and record it in `path`; returns how it ended.
+
+    block_stepping: step a rig that can (RigDevices.blocks) a command period at a time; False
+    keeps the per-tick loop on every rig (the benchmark's and the equivalence tests' baseline).
+    """
     writer = open_run_writer(loaded, rig, devices, path, seed=seed, operator=operator)
     loop = _RunLoop(loaded, rig, devices, writer, progress, progress_every_s)
+    loop.block_stepping = block_stepping
     with StopRequests() as stops:
         try:
             loop.run(stops)
@@ -249,6 +286,10 @@ class _RunLoop:
         self.last_constraint = 0.0
         self.tare: ZeroReading | None = None
         self.slip: _SlipEpisode | None = None
+        self._slip_flag = False  # the board's slip flag at the last tick
+        self._next_progress = 0.0
+        # a rig that can be stepped a command period at a time is, unless the per-tick loop is asked for
+        self.block_stepping = True
 
     def run(self, stops: StopRequests) -> None:
         """The run from the devices' start to its last tick; a fault or stop becomes the status."""
@@ -349,20 +390,17 @@ class _RunLoop:
 
     def _ticks(self, stops: StopRequests) -> None:
         d, p = self.devices, self.p
+        if d.blocks is not None and self.block_stepping:
+            self._blocks(stops, d.blocks)
+            return
         fb = d.usm.poll()
         link, force = d.link_encoder.read_deg(), d.force_sensor.read_n()
-        next_progress, setpoint, mode, slipping = 0.0, 0.0, 0, False
+        setpoint, mode = 0.0, 0
         # bound methods as locals: this loop runs at sample_hz for the whole run
         wait_until, poll, set_point, update = d.clock.wait_until, d.usm.poll, d.usm.set_point, self.controller.update
-        read_link, read_force, append, check = (
-            d.link_encoder.read_deg,
-            d.force_sensor.read_n,
-            self.writer.append,
-            self.supervisor.check,
-        )
+        read_link, read_force, judge = d.link_encoder.read_deg, d.force_sensor.read_n, self._judge
         truth_sample = d.truth.truth_sample if d.truth is not None else (lambda: None)
-        watch = self.contact.update if self.contact is not None else None
-        sample_hz, spc, progress = p.sample_hz, p.samples_per_command, self.progress
+        sample_hz, spc = p.sample_hz, p.samples_per_command
         for k in range(self.schedule.n_ticks):
             if stops.reason is not None:
                 raise _StopRequested(stops.reason)
@@ -377,21 +415,97 @@ class _RunLoop:
                 fb = poll()
             link = read_link()
             force = read_force()
-            self.last_constraint = fb.usm_deg
-            append(t, setpoint, fb.usm_deg, link, force, mode, late, truth_sample())
-            if fb.slip:
-                self._slipping(t, link, fb.usm_deg, force[self.axis], not slipping)
-            elif self.slip is not None and t - self.slip.last_s >= SLIP_QUIET_S:
-                self._slip_ended()
-            slipping = fb.slip
-            if watch is not None:
-                change = watch(link - fb.usm_deg)
-                if change:
-                    self._contact(change, t, link, fb.usm_deg)
-            check(link, fb.usm_deg, setpoint, force, late, fb, command_tick)
-            if progress is not None and t >= next_progress:
-                progress(t, link, force[self.axis])
-                next_progress = t + self.progress_every_s
+            judge(t, setpoint, mode, fb, link, force, late, truth_sample(), command_tick)
+
+    def _judge(
+        self,
+        t: float,
+        setpoint: float,
+        mode: int,
+        fb: UsmFeedback,
+        link: float,
+        force: tuple[float, float, float],
+        late: float,
+        truth: tuple[float, ...] | None,
+        command_tick: bool,
+    ) -> None:
+        """One tick's readings: record the row, then the slip, the contact, the supervisor, the progress."""
+        self.last_constraint = fb.usm_deg
+        self.writer.append(t, setpoint, fb.usm_deg, link, force, mode, late, truth)
+        if fb.slip:
+            self._slipping(t, link, fb.usm_deg, force[self.axis], not self._slip_flag)
+        elif self.slip is not None and t - self.slip.last_s >= SLIP_QUIET_S:
+            self._slip_ended()
+        self._slip_flag = fb.slip
+        if self.contact is not None:
+            change = self.contact.update(link - fb.usm_deg)
+            if change:
+                self._contact(change, t, link, fb.usm_deg)
+        self.supervisor.check(link, fb.usm_deg, setpoint, force, late, fb, command_tick)
+        if self.progress is not None and t >= self._next_progress:
+            self.progress(t, link, force[self.axis])
+            self._next_progress = t + self.progress_every_s
+
+    def _blocks(self, stops: StopRequests, blocks: BlockSource) -> None:
+        """The ticks a command period at a time (decision 0019), with the per-tick loop's semantics.
+
+        The rig gives a block's readings at once. A block in which nothing can happen (no slip
+        flag or slip under way, no contact change, no limit near, Supervisor.quiet) is recorded
+        as it is; any other is judged tick by tick as _ticks does, and a stop at a tick keeps the
+        rig and the file at that tick (BlockSource.keep): the rows after it are never recorded.
+        """
+        d, p = self.devices, self.p
+        fb = d.usm.poll()
+        link, force = d.link_encoder.read_deg(), d.force_sensor.read_n()
+        constraint = fb.usm_deg
+        sample_hz, spc, n_ticks = p.sample_hz, p.samples_per_command, self.schedule.n_ticks
+        append, update, quiet = self.writer.append, self.controller.update, self.supervisor.quiet
+        wait_until = d.clock.wait_until
+        detector = self.contact
+        for k0 in range(0, n_ticks, spc):
+            if stops.reason is not None:
+                raise _StopRequested(stops.reason)
+            n = min(spc, n_ticks - k0)
+            self.t = t0 = k0 / sample_hz
+            late = wait_until(t0)  # the rest of the block is never late: the rig's time is virtual
+            cmd = update(k0, t0, link, constraint, force)
+            setpoint, mode = cmd.setpoint_deg, cmd.mode
+            b = blocks.run_block(k0, n, sample_hz, setpoint)
+            ts = (np.arange(k0, k0 + n) / sample_hz).tolist()
+            usm, lnk = b.usm_deg, b.link_deg
+            calm = (
+                self.slip is None
+                and True not in b.slip
+                and quiet(lnk, usm, setpoint, b.force_n, b.enabled, late)
+                and (detector is None or not _contact_may_change(detector, lnk - usm))
+            )
+            usm_l, lnk_l, force_l = usm.tolist(), lnk.tolist(), b.force_n.tolist()
+            truth_l = b.truth.tolist() if b.truth is not None else [None] * n
+            j = 0
+            try:
+                if calm:
+                    for j in range(n):
+                        append(
+                            ts[j], setpoint, usm_l[j], lnk_l[j], force_l[j], mode, late if j == 0 else 0.0, truth_l[j]
+                        )
+                    self.t, self.last_constraint, self._slip_flag = ts[-1], usm_l[-1], False
+                    if self.progress is not None and ts[-1] >= self._next_progress:
+                        for j in range(n):
+                            if ts[j] >= self._next_progress:
+                                self.progress(ts[j], lnk_l[j], force_l[j][self.axis])
+                                self._next_progress = ts[j] + self.progress_every_s
+                else:
+                    for j in range(n):
+                        self.t = ts[j]
+                        feedback = UsmFeedback(ts[j], usm_l[j], lnk_l[j], b.enabled, False, b.slip[j], False)
+                        tick_late = late if j == 0 else 0.0
+                        self._judge(
+                            ts[j], setpoint, mode, feedback, lnk_l[j], tuple(force_l[j]), tick_late, truth_l[j], j == 0
+                        )
+            except BaseException:
+                blocks.keep(j + 1)  # the rig stops where the run stopped
+                raise
+            constraint, link, force = usm_l[-1], lnk_l[-1], tuple(force_l[-1])
 
     def _slipping(self, t: float, link: float, constraint: float, force_n: float, raised: bool) -> None:
         """A tick with the board's slip flag set: a new slip, or more of the one under way."""

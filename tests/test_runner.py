@@ -94,7 +94,8 @@ def test_a_flickering_slip_flag_is_one_slip_event_with_its_start_end_and_peak(tm
     usm.poll = lambda: flagged(poll())
     usm.set_point = lambda deg: flagged(set_point(deg))
     path = tmp_path / "slips.h5"
-    assert run_protocol(loaded, paper_rig, devices, path, seed=0).status == "complete"
+    # the flags are put on the per-tick reads: the per-tick loop (the block loop judges the same way, see test_runner_block)
+    assert run_protocol(loaded, paper_rig, devices, path, seed=0, block_stepping=False).status == "complete"
     slips = [e for e in read_run(path).events if e.code == "slip"]
     assert len(slips) == 2
     first, second = slips

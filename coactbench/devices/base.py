@@ -132,6 +132,32 @@ class TruthSource(Protocol):
     def truth_sample(self) -> tuple[float, ...]: ...
 
 
+class BlockSamples(NamedTuple):
+    """A block source's readings of n sample ticks, one row per tick, as the per-tick reads give them."""
+
+    usm_deg: Any  # np.ndarray (n,): the USM encoder (the board's feedback)
+    link_deg: Any  # np.ndarray (n,): the link encoder
+    force_n: Any  # np.ndarray (n, 3): the force, less the zero set
+    slip: list[bool]  # the board's slip flag at each tick
+    enabled: bool  # the board's enabled flag over the block (it changes only when the runner asks)
+    truth: Any  # np.ndarray (n, len(truth_names)), or None without a TruthSource
+
+
+@runtime_checkable
+class BlockSource(Protocol):
+    """Optional: a rig that can be stepped a command period at a time (the simulated one, virtual time).
+
+    run_block does what the per-tick loop does over ticks first_tick .. first_tick + n_ticks - 1
+    with one setpoint: wait for the first tick, send the setpoint, read; wait for each next
+    tick, read (never late). keep takes the last block back to just after its first n_ticks
+    ticks: the run stopped there, and the rig must be where the per-tick loop would have left it.
+    """
+
+    def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockSamples: ...
+
+    def keep(self, n_ticks: int) -> None: ...
+
+
 @dataclass
 class LinkStats:
     """Communication health of a serial link, counted by its driver."""
@@ -171,6 +197,8 @@ class RigDevices:
     min_sample_hz_reason: str = ""
     # on the simulated rig, the parameters this run's world drew from its seed (sim.variation)
     simulated: dict[str, Any] = field(default_factory=dict)
+    # the rig stepped a command period at a time (None: tick by tick, as the serial rig always is)
+    blocks: BlockSource | None = None
 
     def close(self) -> None:
         for closer in (self.force_sensor.close, self.usm.close):

@@ -2,12 +2,16 @@
 
 The clock drives the physics: waiting until a tick advances the world to it, either as
 fast as possible (VirtualClock) or paced at wall-clock speed (PacedClock, `--realtime`).
+In virtual time the runner may instead step the world a command period at a time
+(SimBlocks, decision 0019): the same ticks, the same readings, in numpy blocks.
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from ...rig import RigConfig
-from ..base import DeviceIdentity, RigDevices, UsmFeedback, ZeroReading, zero_reading
+from ..base import BlockSamples, DeviceIdentity, RigDevices, UsmFeedback, ZeroReading, zero_reading
 from ..clock import WallClock
 from .hand import Hand
 from .world import World
@@ -21,12 +25,15 @@ class SimUsm:
         return DeviceIdentity("usm", "coact-usm-sim", "SIM-0001", "sim-1")
 
     def enable(self) -> None:
+        self.world.catch_up()
         self.world.set_enabled(True)
 
     def disable(self) -> None:
+        self.world.catch_up()
         self.world.set_enabled(False)
 
     def zero(self) -> None:
+        self.world.catch_up()
         self.world.zero()
 
     def _feedback(self) -> UsmFeedback:
@@ -34,13 +41,16 @@ class SimUsm:
         return UsmFeedback(w.t_s, w.usm_deg(), w.link_deg(), w.enabled, False, w.take_slip(), False)
 
     def set_point(self, setpoint_deg: float) -> UsmFeedback:
+        self.world.catch_up()
         self.world.set_setpoint(setpoint_deg)
         return self._feedback()
 
     def poll(self) -> UsmFeedback:
+        self.world.catch_up()
         return self._feedback()
 
     def close(self) -> None:
+        self.world.catch_up()
         self.world.set_enabled(False)
 
 
@@ -49,6 +59,7 @@ class SimLinkEncoder:
         self.world = world
 
     def read_deg(self) -> float:
+        self.world.catch_up()
         return self.world.link_deg()
 
 
@@ -62,6 +73,7 @@ class SimForceSensor:
 
     def measure_zero(self, window_s: float) -> ZeroReading:
         # the world stands still while the runner waits: a frame per millisecond of the window
+        self.world.catch_up()
         return zero_reading([self.world.force_n() for _ in range(max(2, int(round(window_s * 1000))))])
 
     def set_zero(self, zero_n: tuple[float, float, float]) -> None:
@@ -71,6 +83,7 @@ class SimForceSensor:
         pass
 
     def read_n(self) -> tuple[float, float, float]:
+        self.world.catch_up()
         f = self.world.force_n()
         t = self.tare_n
         return (f[0] - t[0], f[1] - t[1], f[2] - t[2])
@@ -83,7 +96,10 @@ class SimForceSensor:
 
 
 class VirtualClock:
-    """Simulated time, as fast as the physics can go; never late."""
+    """Simulated time, as fast as the physics can go; never late.
+
+    Waiting only says where the world is due: it is stepped there when a device is next used
+    (World.catch_up), so that SimBlocks can take the tick's steps together with its block's."""
 
     def __init__(self, world: World):
         self.world = world
@@ -92,10 +108,11 @@ class VirtualClock:
         pass
 
     def wait_until(self, t_s: float) -> float:
-        self.world.advance_to(t_s)
+        self.world.defer_to(t_s)
         return 0.0
 
     def now_s(self) -> float:
+        self.world.catch_up()
         return self.world.t_s
 
 
@@ -120,7 +137,23 @@ class SimTruth:
         return dict(World.TRUTH)
 
     def truth_sample(self) -> tuple[float, ...]:
+        self.world.catch_up()
         return self.world.truth()
+
+
+class SimBlocks:
+    """The world a command period at a time (implements BlockSource), read through the force sensor's zero."""
+
+    def __init__(self, world: World, force: SimForceSensor):
+        self.world, self.force = world, force
+
+    def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockSamples:
+        r = self.world.run_block(first_tick, n_ticks, sample_hz, setpoint_deg)
+        force = r.force_n - np.array(self.force.tare_n)
+        return BlockSamples(r.usm_deg, r.link_deg, force, r.slip, self.world.enabled, r.truth)
+
+    def keep(self, n_ticks: int) -> None:
+        self.world.keep(n_ticks)
 
 
 def build_sim_rig(rig: RigConfig, hand: Hand, seed: int, realtime: bool = False) -> RigDevices:
@@ -139,4 +172,6 @@ def build_sim_rig(rig: RigConfig, hand: Hand, seed: int, realtime: bool = False)
         # the simulated physics waits for the loop: a late tick (paced runs on a busy machine) only lags
         max_tick_late_s=None,
         simulated=dict(world.variation),
+        # paced runs wait on the wall clock tick by tick
+        blocks=None if realtime else SimBlocks(world, force),
     )

@@ -21,7 +21,10 @@ whole behaves like the identified T(s) (Eq. 3). The model keeps exactly that spl
 With every nonlinearity at zero the rotor is exactly the linear part's output (its lag obeys
 de/dt = -e/tau_loop from e = 0), so the linear part is the plant whatever tau_loop is;
 `sim.usm: linear` skips the rotor altogether. Stepped explicitly at physics_hz (tau_loop =
-5 ms against 0.1 ms steps).
+5 ms against 0.1 ms steps), one step at a time (`step`), or a command period at a time
+(`follow`, decision 0019): without a load the rotor's recurrence is linear within each regime
+(held, moving one way, at the speed limit), so a run of steps in one regime is a closed form
+evaluated with numpy, checked step by step for the regime, and resumed where it changes.
 """
 
 from __future__ import annotations
@@ -35,6 +38,10 @@ from ...rig import UsmPhysics
 
 # the bandwidth factor is rounded to this before its discretisation is computed (and cached)
 _FACTOR_STEP = 1e-4
+# a closed-form run of moving steps scales by (1 - dt/tau_loop)^-k: at most this, so rounding stays ~1e-14 deg
+_MAX_GROWTH = 16.0
+# the rotor's regimes within a run of steps (follow)
+_HOLD, _MOVE, _LIMIT = 0, 1, 2
 
 
 class Rotor:
@@ -59,6 +66,15 @@ class Rotor:
         self.rate = 1.0
         self._cache: dict[float, tuple[list[list[float]], list[float]]] = {}
         self.phi, self.gamma = self._discretised(1.0)
+        # follow's tables: the powers of the moving regime's factor, and the plant's step powers per rate
+        self.hold_deg_s = max(self.breakaway_deg_s, self.dead_zone_deg_s)
+        q = 1.0 - self.inv_tau * dt
+        self.run_max = max(1, int(math.log(_MAX_GROWTH) / -math.log(q))) if 0.0 < q < 1.0 else 1
+        k = np.arange(self.run_max + 1)
+        self._q = q
+        self._q_pow, self._q_inv = q**k, q ** (-k.astype(float)) if q > 0.0 else np.ones(k.size)
+        self._k = k.astype(float)
+        self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _discretised(self, rate: float) -> tuple[list[list[float]], list[float]]:
         cached = self._cache.get(rate)
@@ -68,16 +84,108 @@ class Rotor:
             self._cache[rate] = cached
         return cached
 
-    def warm_to(self, t_s: float) -> None:
-        """The thermal drift after t_s of running (constant over a sample tick: it is minutes slow)."""
+    def drift_at(self, t_s: float) -> tuple[float, float]:
+        """The thermal (gain, bandwidth factor) after t_s of running, the factor rounded as cached."""
         p = self.p
         warm = 1.0 - math.exp(-t_s / p.thermal_time_constant_s)
-        self.gain = 1.0 - p.thermal_gain_drift_percent / 100.0 * warm
+        gain = 1.0 - p.thermal_gain_drift_percent / 100.0 * warm
         rate = 1.0 - p.thermal_bandwidth_drift_percent / 100.0 * warm
-        rate = round(rate / _FACTOR_STEP) * _FACTOR_STEP
+        return gain, round(rate / _FACTOR_STEP) * _FACTOR_STEP
+
+    def warm_to(self, t_s: float) -> None:
+        """The thermal drift after t_s of running (constant over a sample tick: it is minutes slow)."""
+        self.gain, rate = self.drift_at(t_s)
         if rate != self.rate:
             self.rate = rate
             self.phi, self.gamma = self._discretised(rate)
+
+    def gains_at(self, t_s: np.ndarray) -> np.ndarray:
+        """drift_at's gain at many times at once."""
+        p = self.p
+        warm = 1.0 - np.exp(-t_s / p.thermal_time_constant_s)
+        return 1.0 - p.thermal_gain_drift_percent / 100.0 * warm
+
+    def plant_powers(self, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For the current rate, j = 0..length: Phi^j, Gamma_j (the sum of Phi^i Gamma, i < j), and
+        their outputs c Phi^j, c Gamma_j, so that x[j] = Phi^j x[0] + Gamma_j u for a held u."""
+        table = self._powers.get(self.rate)
+        if table is None or len(table[0]) <= length:
+            n = max(length, 2 * len(table[0]) if table is not None else 0, 128)
+            phi, gamma = np.array(self.phi), np.array(self.gamma)
+            p = np.empty((n + 1, *phi.shape))
+            g = np.empty((n + 1, gamma.size))
+            p[0], g[0] = np.eye(gamma.size), 0.0
+            for j in range(n):  # the powers as the steps compound them
+                p[j + 1] = phi @ p[j]
+                g[j + 1] = phi @ g[j] + gamma
+            c = np.array(self.c)
+            table = (p, g, p.transpose(0, 2, 1) @ c, g @ c)
+            self._powers[self.rate] = table
+        return table
+
+    def follow(self, y_deg: np.ndarray) -> np.ndarray:
+        """The rotor over len(y_deg) - 1 steps with no load, given the plant's output y_ref after
+        every step (y_deg[0] is the output before the first, as step keeps it); the rotor after
+        every step is returned (element 0: where it starts) and becomes the state.
+
+        The same recurrence as step: in each regime (held, moving one way below the speed limit,
+        at the limit) r[i+1] is linear in r[i], so a run of steps is one closed form; the demand
+        it gives at every step is checked against the regime, and a new run starts from the
+        first step whose regime differs (that step's state is exact: the run agrees up to it).
+        """
+        n = len(y_deg) - 1
+        dt, inv_tau, dz, vmax = self.dt, self.inv_tau, self.dead_zone_deg_s, self.v_max_deg_s
+        v_ref = (y_deg[1:] - y_deg[:-1]) / dt
+        kv = v_ref * np.where(v_ref > 0.0, self.up, self.down)  # the fed-forward speed of every step
+        r = np.empty(n + 1)
+        r[0] = rotor = self.rotor_deg
+        stuck, v = self.stuck, self.speed_deg_s
+        i = 0
+        while i < n:
+            demand = float(kv[i]) + (float(y_deg[i]) - rotor) * inv_tau
+            if stuck and abs(demand) <= self.breakaway_deg_s:
+                regime, s = _HOLD, 0.0
+            else:
+                magnitude = abs(demand) - dz
+                if magnitude <= 0.0:
+                    regime, s = _HOLD, 0.0
+                else:
+                    s = math.copysign(1.0, demand)
+                    regime = _MOVE if magnitude < vmax else _LIMIT
+            end = min(n, i + self.run_max)
+            length = end - i
+            if regime == _HOLD:
+                run = np.full(length, rotor)
+            elif regime == _LIMIT:
+                run = rotor + (s * vmax * dt) * self._k[1 : length + 1]
+            else:
+                # r[i+1] = q r[i] + f[i]: r[i+k] = q^k (r[i] + sum_l f[i+l] q^-(l+1))
+                f = (kv[i:end] - s * dz) * dt + (inv_tau * dt) * y_deg[i:end]
+                run = self._q_pow[1 : length + 1] * (rotor + np.cumsum(f * self._q_inv[1 : length + 1]))
+            # the regime of steps i+1 .. end-1, from the run's own states
+            d = kv[i + 1 : end] + (y_deg[i + 1 : end] - run[:-1]) * inv_tau
+            if regime == _HOLD:
+                bad = np.abs(d) > self.hold_deg_s
+            elif regime == _LIMIT:
+                bad = s * d - dz < vmax
+            else:
+                m = s * d - dz
+                bad = (m <= 0.0) | (m > vmax)
+            first = int(bad.argmax()) if length > 1 and bad.any() else length - 1
+            # steps i .. i+first are in the regime: the state after them is exact
+            r[i + 1 : i + first + 2] = run[: first + 1]
+            if regime == _HOLD:
+                v = 0.0
+            elif regime == _LIMIT:
+                v = s * vmax
+            else:
+                last = float(d[first - 1]) if first > 0 else demand
+                v = last - s * dz
+            stuck = regime == _HOLD
+            rotor = float(run[first])
+            i += first + 1
+        self.rotor_deg, self.y_ref_deg, self.speed_deg_s, self.stuck = rotor, float(y_deg[-1]), v, stuck
+        return r
 
     def reset(self, output_deg: float) -> None:
         self.rotor_deg = self.y_ref_deg = output_deg

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -35,6 +35,20 @@ from .usm import Rotor
 from .variation import varied
 
 DEG = math.pi / 180.0
+JITTER_BLOCK = NOISE_BLOCK = 4096  # random numbers are drawn this many at a time
+# run_block's ticks: the per-tick reads take, each tick, the USM encoder's jitter once and the
+# link encoder's twice (the board's feedback, then the link read); (draws, first position in the tick)
+_JITTER_TAKES = ((1, 0), (2, 1))
+
+
+class BlockRecord(NamedTuple):
+    """run_block's samples, one per tick: as the per-tick reads give them."""
+
+    usm_deg: np.ndarray
+    link_deg: np.ndarray
+    force_n: np.ndarray  # n x 3, before the sensor's zero is taken off
+    slip: list[bool]
+    truth: np.ndarray  # n x len(World.TRUTH)
 
 
 class World:
@@ -65,6 +79,7 @@ class World:
         # the encoders' jitter on a stream of its own: the force noise a seed gives stays the same
         self._jitter_rng = np.random.default_rng([int(seed), 0x0E2C0DE])
         self._jitter: list[list[float]] = [[], []]  # blocks of draws: the USM's encoder, the link's
+        self._jitter_np: list[np.ndarray] = [np.empty(0), np.empty(0)]  # the same blocks, for run_block
         self._jitter_i = [0, 0]
         fs = rig.force_sensor
         self.force_axis = fs.axis_index
@@ -105,13 +120,23 @@ class World:
         self.usm_zero_deg = 0.0
         self.link_zero_deg = 0.0
         self._noise: list[list[float]] = []
+        self._noise_np = np.empty((0, 3))  # the same block, for run_block
         self._noise_i = 0
+        # run_block's state at the start of the last block (keep takes the block back), and the
+        # generators' states before the block drew from them
+        self._snap: tuple | None = None
+        self._due_s: float | None = None  # where the clock's last wait put the world (defer_to)
+        self._snap_rng: dict[str, Any] = {}
 
     # ---- driven by the devices -------------------------------------------------------------
     def set_setpoint(self, setpoint_deg: float) -> None:
+        self._queue_setpoint(setpoint_deg, self.steps)
+
+    def _queue_setpoint(self, setpoint_deg: float, at_step: int) -> None:
+        """The setpoint sent at physics step at_step: the plant sees it a delay later."""
         value = setpoint_deg + self.usm_zero_deg
         if value != self.setpoint_deg:
-            self.pending.append((self.steps + self.delay_steps, value))
+            self.pending.append((at_step + self.delay_steps, value))
         self.setpoint_deg = value
 
     def set_enabled(self, on: bool) -> None:
@@ -186,11 +211,24 @@ class World:
         return cached
 
     # ---- physics ---------------------------------------------------------------------------
+    def defer_to(self, t_s: float) -> None:
+        """The clock's wait: the world is due at t_s, and gets there at the next catch_up (or run_block)."""
+        self._due_s = t_s
+
+    def catch_up(self) -> None:
+        if self._due_s is not None:
+            t_s, self._due_s = self._due_s, None
+            self.advance_to(t_s)
+
     def advance_to(self, t_s: float) -> None:
         """Step the physics until t_s (s since the start)."""
         n_steps = int(round(t_s / self.dt)) - self.steps
         if n_steps <= 0:
             return
+        self._advance(n_steps)
+
+    def _advance(self, n_steps: int) -> None:
+        """One sample tick of n_steps physics steps: exact where it can be, else fine."""
         target = self.hand.target(self.steps * self.dt, self.link_rad, self.contact)
         if self.rotor is not None:
             self.rotor.warm_to(self.t_s)
@@ -203,44 +241,36 @@ class World:
         return sum(ci * xi for ci, xi in zip(self.c, self.x))
 
     def _try_exact(self, n_steps: int, target) -> bool:
-        """One exact step for the whole tick when nothing discontinuous can happen in it."""
+        """One exact step for the whole tick when nothing discontinuous can happen in it.
+
+        With the rotor enabled the USM is stepped finely on its own (without contact it bears no
+        load), and the link takes its exact step beside it when no contact is within reach of
+        the rotor's own excursion over the tick."""
         s0 = self.steps
         pending = self.pending
         while pending and pending[0][0] <= s0:
             self.u_delayed = pending.popleft()[1]
-        if pending and pending[0][0] < s0 + n_steps:
+        rotor_on = self.enabled and self.rotor is not None
+        if not rotor_on and pending and pending[0][0] < s0 + n_steps:
             return False
-        if self.enabled and self.rotor is not None:
-            return False  # the rotor's characteristic is not linear: it is stepped finely
-        span = n_steps * self.dt
-        w0 = self.link_w
-        attached = self.hand.link_attached
-        if attached:
-            # any contact within reach of this tick's motion needs the fine steps
-            reach = (abs(w0) + abs(self.constraint_w)) * span * 2.0 + 0.002
-            if abs(self.link_rad - self.constraint_rad) + reach >= self.clearance_rad:
+        if not rotor_on:
+            link = self._link_tick(n_steps, target, abs(self.constraint_w), 0.0)
+            if link is None:
                 return False
-        holding = target is not None
-        if w0 == 0.0 and not holding:
-            link_next = (self.link_rad, 0.0)  # a free link at rest stays at rest
-            tau_h = 0.0
-        elif w0 == 0.0:
-            return False  # sticking or breaking away: Coulomb friction needs the fine steps
         else:
-            sgn = 1.0 if w0 > 0 else -1.0
-            e00, e01, e02, e03, e10, e11, e12, e13 = self._link_exact(n_steps, holding)
-            p, v = (target.position_rad, target.velocity_rad_s) if holding else (0.0, 0.0)
-            kh, bh = self.k_hand, self.b_hand
-            const = (kh * p + bh * v if holding else 0.0) - sgn * self.friction_n_m
-            ramp = kh * v if holding else 0.0
-            th0 = self.link_rad
-            th1 = e00 * th0 + e01 * w0 + e02 * const + e03 * ramp
-            w1 = e10 * th0 + e11 * w0 + e12 * const + e13 * ramp
-            if w1 * sgn <= 0.0:
-                return False  # the link stops or turns within the tick
-            link_next = (th1, w1)
-            tau_h = kh * (p + v * span - th1) + bh * (v - w1) if holding else 0.0
-        if self.enabled:
+            # the link alone first: a contact in reach of the link's own motion needs no rotor steps to see
+            if self._link_tick(n_steps, target, 0.0, 0.0) is None:
+                return False
+            saved = self._usm_save()
+            r = self._usm_fine(n_steps)
+            r0 = r[0]
+            link = self._link_tick(n_steps, target, 0.0, max(abs(v - r0) for v in r) * DEG)
+            if link is None:
+                self._usm_restore(saved)
+                return False
+        if rotor_on:
+            cons = r[-1] * DEG + self.slip_rad
+        elif self.enabled:
             phi, gamma = self._plant(n_steps)
             x, u, c = self.x, self.u_delayed, self.c
             if self.n == 2:
@@ -253,13 +283,123 @@ class World:
                 cons = self._output_deg() * DEG + self.slip_rad
         else:
             cons = self.constraint_rad
+        self._exact_done(n_steps, cons, link)
+        return True
+
+    def _exact_done(self, n_steps: int, cons: float, link: tuple[float, float, float]) -> None:
+        span = n_steps * self.dt
         self.constraint_w = (cons - self.constraint_rad) / span
         self.constraint_rad = cons
-        self.link_rad, self.link_w = link_next
+        self.link_rad, self.link_w, tau_h = link
         self.hand_force_n = tau_h / self.radius_m
         self.contact_force_n = 0.0
         self.contact = False
-        return True
+
+    def _link_tick(
+        self, n_steps: int, target, constraint_w_abs: float, constraint_reach_rad: float
+    ) -> tuple[float, float, float] | None:
+        """The link's exact step over a tick, (angle, speed, hand torque), or None when it needs the
+        fine steps: a contact within reach of the tick's motion, sticking, breaking away, stopping.
+
+        The constraint's part of the reach is its speed (constraint_w_abs, over twice the tick)
+        or its excursion over the tick as stepped (constraint_reach_rad)."""
+        span = n_steps * self.dt
+        w0 = self.link_w
+        if self.hand.link_attached:
+            reach = (abs(w0) + constraint_w_abs) * span * 2.0 + 0.002 + constraint_reach_rad
+            if abs(self.link_rad - self.constraint_rad) + reach >= self.clearance_rad:
+                return None
+        holding = target is not None
+        if w0 == 0.0 and not holding:
+            return (self.link_rad, 0.0, 0.0)  # a free link at rest stays at rest
+        if w0 == 0.0:
+            return None  # sticking or breaking away: Coulomb friction needs the fine steps
+        sgn = 1.0 if w0 > 0 else -1.0
+        e00, e01, e02, e03, e10, e11, e12, e13 = self._link_exact(n_steps, holding)
+        p, v = (target.position_rad, target.velocity_rad_s) if holding else (0.0, 0.0)
+        kh, bh = self.k_hand, self.b_hand
+        const = (kh * p + bh * v if holding else 0.0) - sgn * self.friction_n_m
+        ramp = kh * v if holding else 0.0
+        th0 = self.link_rad
+        th1 = e00 * th0 + e01 * w0 + e02 * const + e03 * ramp
+        w1 = e10 * th0 + e11 * w0 + e12 * const + e13 * ramp
+        if w1 * sgn <= 0.0:
+            return None  # the link stops or turns within the tick
+        return (th1, w1, kh * (p + v * span - th1) + bh * (v - w1) if holding else 0.0)
+
+    # ---- the USM on its own (no contact, no load) ---------------------------------------------
+    def _usm_save(self) -> tuple:
+        r = self.rotor
+        assert r is not None
+        return (list(self.x), self.u_delayed, list(self.pending), r.rotor_deg, r.y_ref_deg, r.speed_deg_s, r.stuck)
+
+    def _usm_restore(self, saved: tuple) -> None:
+        r = self.rotor
+        assert r is not None
+        x, self.u_delayed, pending, r.rotor_deg, r.y_ref_deg, r.speed_deg_s, r.stuck = saved
+        self.x = list(x)
+        self.pending = deque(pending)
+
+    def _usm_fine(self, n_steps: int) -> list[float]:
+        """The plant and the rotor over n_steps physics steps, one at a time; the rotor (deg) before and after each."""
+        rotor, x, pending, s0 = self.rotor, self.x, self.pending, self.steps
+        assert rotor is not None
+        u = self.u_delayed
+        out = [rotor.rotor_deg]
+        for i in range(n_steps):
+            while pending and pending[0][0] <= s0 + i:
+                u = pending.popleft()[1]
+            out.append(rotor.step(x, u, 0.0))
+        self.u_delayed = u
+        return out
+
+    def _usm_run(self, ticks: list[int], first_step: int) -> np.ndarray:
+        """The plant and the rotor over these ticks' physics steps from first_step at once
+        (Rotor.follow); the rotor (deg) before and after every step. Each tick has the thermal
+        drift of its start, as _advance gives it; the USM's state becomes that after the last tick."""
+        rotor = self.rotor
+        assert rotor is not None
+        dt, s0 = self.dt, first_step
+        n = sum(ticks)
+        starts = np.cumsum([0, *ticks[:-1]]) + s0
+        gains = rotor.gains_at(starts * dt)
+        rotor.warm_to(float(starts[0]) * dt)
+        # the bandwidth factor falls with time, rounded: the same at both ends is the same throughout
+        changes: list[tuple[int, float]] = []  # (step, time) where a tick's factor differs from the last
+        if rotor.drift_at(float(starts[-1]) * dt)[1] != rotor.rate:
+            rate = rotor.rate
+            for m in range(1, len(ticks)):
+                t_m = float(starts[m]) * dt
+                if rotor.drift_at(t_m)[1] != rate:
+                    rate = rotor.drift_at(t_m)[1]
+                    changes.append((int(starts[m] - s0), t_m))
+        changes.append((n, 0.0))
+        y = np.empty(n + 1)
+        y[0] = rotor.y_ref_deg
+        x = np.array(self.x)
+        u, pending = self.u_delayed, self.pending
+        pos = 0
+        change = 0
+        while pos < n:
+            if pos == changes[change][0]:
+                rotor.warm_to(changes[change][1])
+                change += 1
+            while pending and pending[0][0] <= s0 + pos:
+                u = pending.popleft()[1]
+            stop = changes[change][0]
+            if pending and pending[0][0] < s0 + stop:
+                stop = pending[0][0] - s0
+            length = stop - pos
+            p, g, cp, cg = rotor.plant_powers(length)
+            y[pos + 1 : stop + 1] = cp[1 : length + 1] @ x + cg[1 : length + 1] * u
+            x = p[length] @ x + g[length] * u
+            pos = stop
+        y[1:] *= np.repeat(gains, ticks)
+        self.x = [float(v) for v in x]
+        self.u_delayed = u
+        r = rotor.follow(y)
+        rotor.gain = float(gains[-1])
+        return r
 
     def _step_fine(self, n_steps: int, target) -> None:
         dt, inv_j = self.dt, 1.0 / self.inertia
@@ -348,6 +488,206 @@ class World:
         self.contact = contact
         self.slip_latch = self.slip_latch or slipping
 
+    # ---- a command period at a time (decision 0019) ------------------------------------------
+    def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockRecord:
+        """What the per-tick loop does over ticks first_tick .. first_tick + n_ticks - 1 with one
+        setpoint: advance to the first tick, send the setpoint, read; advance to each next tick,
+        read. The USM's steps are taken at once (_usm_run) while the link can step exactly
+        beside them; from the first tick it cannot, the ticks are stepped as _advance does."""
+        self._due_s = None  # the clock's wait for the first tick: its steps are this block's first
+        self._snap = self._snapshot((first_tick, n_ticks, sample_hz, setpoint_deg))
+        self._snap_rng = {}
+        dt = self.dt
+        ticks, at = [], self.steps
+        for m in range(n_ticks):
+            end = int(round((first_tick + m) / sample_hz / dt))
+            ticks.append(max(end - at, 0))
+            at = max(at, end)
+        # the setpoint goes out after the first tick's steps; it reaches the plant a delay later
+        self._queue_setpoint(setpoint_deg, self.steps + ticks[0])
+        active = [k for k in ticks if k > 0]
+        fast = bool(active) and self.enabled and self.rotor is not None and not self._contact_near(active[0])
+        if fast:
+            saved, first_step = self._usm_save(), self.steps
+            r = self._usm_run(active, first_step)
+            reach = self._excursions_rad(r, active) if self.hand.link_attached else [0.0] * len(active)
+        rows: list[tuple[float, ...]] = []
+        offset = j = 0
+        for k in ticks:
+            if k > 0 and fast:
+                target = self.hand.target(self.steps * dt, self.link_rad, self.contact)
+                link = self._link_tick(k, target, 0.0, reach[j])
+                if link is not None:
+                    self._exact_done(k, float(r[offset + k]) * DEG + self.slip_rad, link)
+                else:
+                    # from here on tick by tick: the USM back to this tick's start
+                    fast = False
+                    self._usm_restore(saved)
+                    if j:
+                        self._usm_run(active[:j], first_step)
+                    assert self.rotor is not None
+                    self.rotor.warm_to(self.t_s)
+                    if not self._try_exact(k, target):
+                        self._step_fine(k, target)
+                self.steps += k
+                self.t_s = self.steps * dt
+            elif k > 0:
+                self._advance(k)
+            offset += k
+            j += k > 0
+            rows.append(
+                (
+                    self.constraint_rad,
+                    self.link_rad,
+                    self.link_w,
+                    self.hand_force_n,
+                    self.contact_force_n,
+                    self.slip_rad,
+                )
+            )
+            self.slip_latch, rows_slip = False, self.slip_latch
+            rows[-1] += (rows_slip,)
+        return self._read_block(rows)
+
+    def keep(self, n_ticks: int) -> None:
+        """Take the last run_block back to the state after its first n_ticks ticks (a stop there):
+        the world, the hand and the random streams as the per-tick loop would have left them."""
+        assert self._snap is not None
+        state, rotor, hand, hand_vars, (first_tick, _, sample_hz, setpoint_deg) = self._snap
+        rng_states = self._snap_rng
+        self.__dict__.clear()
+        self.__dict__.update(state)
+        if rotor is not None and self.rotor is not None:
+            self.rotor.__dict__.update(rotor)
+        hand.__dict__.clear()
+        hand.__dict__.update(hand_vars)
+        if "force" in rng_states:
+            self.rng.bit_generator.state = rng_states["force"]
+        if "jitter" in rng_states:
+            self._jitter_rng.bit_generator.state = rng_states["jitter"]
+        if n_ticks > 0:
+            self.run_block(first_tick, n_ticks, sample_hz, setpoint_deg)
+        self._snap = None
+
+    def _snapshot(self, block: tuple) -> tuple:
+        state = dict(self.__dict__)
+        state["_snap"] = None
+        state["x"] = list(self.x)
+        state["pending"] = deque(self.pending)
+        state["_jitter"], state["_jitter_np"], state["_jitter_i"] = (
+            list(self._jitter),
+            list(self._jitter_np),
+            list(self._jitter_i),
+        )
+        rotor = dict(self.rotor.__dict__) if self.rotor is not None else None
+        return (state, rotor, self.hand, dict(vars(self.hand)), block)
+
+    def _contact_near(self, n_steps: int) -> bool:
+        """Whether the link alone may reach the constraint within a tick (or is at rest in the hand):
+        then the block goes tick by tick, as it would fall back to at its first tick anyway."""
+        if not self.hand.link_attached:
+            return False
+        w = self.link_w
+        reach = abs(w) * (n_steps * self.dt) * 2.0 + 0.002
+        return w == 0.0 or abs(self.link_rad - self.constraint_rad) + reach >= self.clearance_rad
+
+    def _excursions_rad(self, r_deg: np.ndarray, ticks: list[int]) -> list[float]:
+        """Per tick, how far the rotor strays from where the tick starts (rad)."""
+        k = ticks[0]
+        if all(t == k for t in ticks):
+            steps = r_deg[1:].reshape(len(ticks), k)
+            return (np.abs(steps - r_deg[:-1:k, None]).max(axis=1) * DEG).tolist()
+        out, offset = [], 0
+        for t in ticks:
+            out.append(float(np.abs(r_deg[offset + 1 : offset + t + 1] - r_deg[offset]).max()) * DEG)
+            offset += t
+        return out
+
+    def _read_block(self, rows: list[tuple[float, ...]]) -> BlockRecord:
+        """The sensors over a block's ticks, as usm_deg, link_deg and force_n read them tick by tick."""
+        n = len(rows)
+        state = np.array(rows)
+        cons, link, w, hand_f, contact_f, slip = (state[:, i] for i in range(6))
+        jitter = self._jitter_draws(n)
+        usm = self._encoder_block(cons, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, jitter[0])
+        link_jitter = jitter[1][1::2] if jitter[1] is not None else None  # the link read is the second
+        link_deg = self._encoder_block(link, self.link_zero_deg, self.link_res_deg, self.link_enc, link_jitter)
+        truth = np.empty((n, len(self.TRUTH)))
+        truth[:, 0] = link / DEG - self.link_zero_deg
+        truth[:, 1] = cons / DEG - self.usm_zero_deg
+        truth[:, 2] = w / DEG
+        truth[:, 3] = hand_f
+        truth[:, 4] = contact_f
+        truth[:, 5] = slip / DEG
+        truth[:, 6] = self.setpoint_deg - self.usm_zero_deg
+        return BlockRecord(usm, link_deg, self._force_block(hand_f), [bool(r[6]) for r in rows], truth)
+
+    def _jitter_draws(self, n_ticks: int) -> list[np.ndarray | None]:
+        """The encoders' jitter draws over n_ticks ticks, each stream's blocks drawn in the order the
+        per-tick reads would draw them."""
+        encs = (self.usm_enc, self.link_enc)
+        refills = []  # (tick, position in the tick, stream): where a stream runs out of draws
+        for which, (per_tick, first) in enumerate(_JITTER_TAKES):
+            if encs[which].jitter_counts:
+                at = len(self._jitter[which]) - self._jitter_i[which]
+                while at < n_ticks * per_tick:
+                    refills.append((at // per_tick, first + at % per_tick, which))
+                    at += JITTER_BLOCK
+        new: list[list[np.ndarray]] = [[], []]
+        if refills:
+            self._snap_rng.setdefault("jitter", self._jitter_rng.bit_generator.state)
+        for _, _, which in sorted(refills):
+            new[which].append(self._jitter_rng.normal(0.0, 1.0, JITTER_BLOCK))
+        out: list[np.ndarray | None] = [None, None]
+        for which, (per_tick, _) in enumerate(_JITTER_TAKES):
+            if not encs[which].jitter_counts:
+                continue
+            total, i = n_ticks * per_tick, self._jitter_i[which]
+            rest = self._jitter_np[which][i:]
+            if new[which]:
+                out[which] = np.concatenate([rest, *new[which]])[:total]
+                self._jitter_np[which] = new[which][-1]
+                self._jitter[which] = new[which][-1].tolist()
+                self._jitter_i[which] = total - len(rest) - JITTER_BLOCK * (len(new[which]) - 1)
+            else:
+                out[which] = rest[:total]
+                self._jitter_i[which] = i + total
+        return out
+
+    def _encoder_block(
+        self, angle_rad: np.ndarray, zero_deg: float, res_deg: float, enc, draws: np.ndarray | None
+    ) -> np.ndarray:
+        """_encoder over many readings."""
+        deg = angle_rad / DEG - zero_deg
+        if enc.eccentricity_deg:
+            deg += enc.eccentricity_deg * np.sin(angle_rad + enc.eccentricity_phase_deg * DEG)
+        if enc.jitter_counts:
+            deg += enc.jitter_counts * res_deg * draws
+        # + 0.0: a count of -0.0 reads 0.0, as round() gives it
+        return (np.round(deg / res_deg) + 0.0) * res_deg
+
+    def _force_block(self, true: np.ndarray) -> np.ndarray:
+        """force_n over many readings (n x 3), the noise drawn in the same blocks."""
+        n = len(true)
+        rest = self._noise_np[self._noise_i :]
+        if len(rest) >= n:
+            noise = rest[:n]
+            self._noise_i += n
+        else:
+            self._snap_rng.setdefault("force", self.rng.bit_generator.state)
+            blocks = [rest]
+            while sum(len(b) for b in blocks) < n:
+                blocks.append(self.rng.normal(0.0, self.force_noise_n, (NOISE_BLOCK, 3)))
+            noise = np.concatenate(blocks)[:n]
+            self._noise_np = blocks[-1]
+            self._noise = blocks[-1].tolist()
+            self._noise_i = n - len(rest) - NOISE_BLOCK * (len(blocks) - 2)
+        out = noise + np.array(self.force_zero_n)
+        rng_n = self.force_range_n
+        x = np.minimum(np.abs(true) / rng_n, 1.0)
+        out[:, self.force_axis] += true + np.copysign(4.0 * self.force_bow_n * x * (1.0 - x), true)
+        return np.clip(out, -rng_n, rng_n)
+
     # ---- sensors ---------------------------------------------------------------------------
     def usm_deg(self) -> float:
         return self._encoder(self.constraint_rad, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, 0)
@@ -363,7 +703,8 @@ class World:
         if enc.jitter_counts:
             block, i = self._jitter[which], self._jitter_i[which]
             if i >= len(block):
-                block = self._jitter[which] = self._jitter_rng.normal(0.0, 1.0, 4096).tolist()
+                self._jitter_np[which] = self._jitter_rng.normal(0.0, 1.0, JITTER_BLOCK)
+                block = self._jitter[which] = self._jitter_np[which].tolist()
                 i = 0
             deg += enc.jitter_counts * res_deg * block[i]
             self._jitter_i[which] = i + 1
@@ -373,7 +714,8 @@ class World:
         """The hand-link force at the tip on the sensor's axis, as the sensor reports it."""
         if self._noise_i >= len(self._noise):
             # drawing noise in blocks: one rng call per sample would cost more than the physics
-            self._noise = self.rng.normal(0.0, self.force_noise_n, (4096, 3)).tolist()
+            self._noise_np = self.rng.normal(0.0, self.force_noise_n, (NOISE_BLOCK, 3))
+            self._noise = self._noise_np.tolist()
             self._noise_i = 0
         noise = self._noise[self._noise_i]
         self._noise_i += 1

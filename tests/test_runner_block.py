@@ -1,0 +1,103 @@
+"""The block-stepped loop (decision 0019) against the per-tick loop: the same run file, sample for sample.
+
+Each example protocol runs twice on the built-in simulated rig with the same seed, tick by
+tick and a command period at a time. The readings (encoder counts, command, mode, time) must
+be identical, the force and the /truth channels equal to TRUTH_TOL (the closed forms of the
+block path round differently from the step-by-step recurrence: ~1e-13 deg measured), and the
+events, the status and the zero measured after the run the same. A stop inside a block (a
+limit, the sweep's first contact) must leave the rig where the per-tick loop leaves it.
+"""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+import yaml
+
+from coactbench.backends import open_devices
+from coactbench.protocol import protocol_from_text
+from coactbench.rig import load_rig
+from coactbench.runner import run_protocol
+from coactbench.storage import read_run
+from tests.conftest import PROTOCOLS
+
+TRUTH_TOL = 1e-9  # deg, deg/s, N: far below a count (0.022 deg) and the force noise (0.01 N)
+EXAMPLES = ("step", "mls", "free", "sweep", "wall", "multisine")
+# the root attributes that name the run itself, not what it measured
+OWN = {"run_id", "created_utc", "started_utc", "ended_utc", "samples_sha256"}
+
+
+@pytest.fixture(scope="module")
+def builtin_rig():
+    """The built-in rig: the nonlinear rotor, a jittering USM encoder, its seeded scatter (0010)."""
+    return load_rig()
+
+
+def _run_both(tmp_path, rig, text: str, name: str, seed: int = 0):
+    loaded = protocol_from_text(text, rig.config, source=f"{name}.yaml")
+    out = []
+    for block in (False, True):
+        devices = open_devices("sim", rig, loaded.model, seed)
+        path = tmp_path / f"{name}-{'block' if block else 'tick'}.h5"
+        result = run_protocol(loaded, rig, devices, path, seed=seed, block_stepping=block)
+        out.append((result, path, devices))
+    return out
+
+
+def _datasets(path):
+    names = []
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: names.append(name) if isinstance(obj, h5py.Dataset) else None)
+        return {name: f[name][()] for name in names if name.startswith(("samples/", "truth/"))}
+
+
+def _assert_same_run(tick, block):
+    (r_tick, p_tick, _), (r_block, p_block, _) = tick, block
+    assert (r_block.status, r_block.reason, r_block.samples) == (r_tick.status, r_tick.reason, r_tick.samples)
+    a, b = _datasets(p_tick), _datasets(p_block)
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name].shape == b[name].shape, name
+        if name.startswith("truth/") or name == "samples/force":
+            np.testing.assert_allclose(b[name], a[name], rtol=0, atol=TRUTH_TOL, err_msg=name)
+        else:  # counts, the command, the mode, the time: identical
+            np.testing.assert_array_equal(b[name], a[name], err_msg=name)
+    run_a, run_b = read_run(p_tick), read_run(p_block)
+    assert [(e.t, e.code, e.level) for e in run_b.events] == [(e.t, e.code, e.level) for e in run_a.events]
+    for ea, eb in zip(run_a.events, run_b.events):
+        assert eb.values.keys() == ea.values.keys()
+        for key, value in ea.values.items():
+            assert eb.values[key] == pytest.approx(value, abs=TRUTH_TOL), (ea.code, key)
+    for key, value in run_a.attrs.items():
+        if key not in OWN:
+            assert run_b.attrs[key] == pytest.approx(value, abs=TRUTH_TOL) if isinstance(value, float) else True, key
+
+
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_a_block_stepped_run_writes_the_per_tick_runs_file(tmp_path, builtin_rig, name):
+    text = (PROTOCOLS / f"{name}.yaml").read_text()
+    tick, block = _run_both(tmp_path, builtin_rig, text, name, seed=3)
+    _assert_same_run(tick, block)
+    if name == "sweep":  # the sweep stops at its first contact, inside a block
+        assert tick[0].reason and tick[0].samples < protocol_from_text(text, builtin_rig.config).schedule.n_ticks
+
+
+@pytest.mark.parametrize("name", ["step", "wall"])
+def test_the_linear_rig_too(tmp_path, paper_rig, name):
+    """paper-usm-linear has no rotor: its blocks step tick by tick, its readings still come in blocks."""
+    _assert_same_run(*_run_both(tmp_path, paper_rig, (PROTOCOLS / f"{name}.yaml").read_text(), name))
+
+
+def test_a_limit_inside_a_block_stops_both_loops_at_the_same_tick(tmp_path, builtin_rig):
+    doc = yaml.safe_load((PROTOCOLS / "wall.yaml").read_text())
+    doc.setdefault("safety", {})["max_force_n"] = 2.5  # the press passes it inside a command period
+    tick, block = _run_both(tmp_path, builtin_rig, yaml.safe_dump(doc), "wall-limit")
+    assert tick[0].status == "aborted" and "force" in tick[0].reason
+    assert tick[0].samples % 10 not in (0, 1)  # inside a block, not at its edge (6186 rows with seed 0)
+    _assert_same_run(tick, block)
+    # the rig after the stop: where the per-tick loop left it (the zero after the run reads the same noise)
+    world_tick, world_block = tick[2].blocks.world, block[2].blocks.world
+    assert world_block.steps == world_tick.steps
+    assert world_block.link_rad == pytest.approx(world_tick.link_rad, abs=TRUTH_TOL)
+    assert world_block._noise_i == world_tick._noise_i
