@@ -19,14 +19,21 @@ F = -k_h·y - b_h·dy/dt about the operating point, one sample period old when t
 it. The continuous part with its whole delay is discretised exactly (coactbench.lti, a
 fractional delay included), the loop is closed with python-control (imported in the
 function: it is slow to import) and its poles say whether a point is stable; the boundary
-K_min(B) is where the largest pole modulus crosses 1 (bisection in log K). What the model
-leaves out (stated in decision 0013): the USM rotor's stick-slip, the Coulomb friction (it
-acts on the link, not on the measured force while the contact holds), loss of contact and
-the USM's slip (the nonlinearities that bound an unstable point's oscillation).
+K_min(B) is where the largest pole modulus crosses 1 (bisection in log K).
+
+The USM rotor's stick-slip (`RotorModel`, `StickSlip`): a rotor that sticks until its lag
+passes the stiction passes only part of a small oscillation, so a wall the linear loop calls
+unstable can stand still. `rotor_describing_function` gives that part, N(A, f), numerically;
+`point_verdict` closes the loop with the rotor's gain |N| at the amplitude the excitation (a
+force perturbation, `StickSlip.excitation_n`) asks of the driver at the loop's phase
+crossing. Left out (decision 0013): the Coulomb friction (it acts on the link, not on the
+measured force while the contact holds), loss of contact and the USM's slip (the
+nonlinearities that bound an unstable point's oscillation), and N's phase (2-7 degrees).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -266,14 +273,22 @@ def admittance_filter(
 
 
 def closed_loop_poles(
-    loop: LoopModel, hand: HandModel, stiffness_n_per_mm: float, damping_n_s_per_m: float
+    loop: LoopModel,
+    hand: HandModel,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_m: float,
+    *,
+    rotor_gain: float = 1.0,
 ) -> np.ndarray:
-    """The poles of the sampled-data wall loop, closed with python-control (positive feedback of F)."""
+    """The poles of the sampled-data wall loop, closed with python-control (positive feedback of F).
+
+    rotor_gain: the rotor's equivalent gain in the loop (`equivalent_rotor_gain`; 1 for a rotor
+    that follows its driver exactly)."""
     import control
 
     phi, gamma, c = discrete_loop(loop, hand)
     t = loop.command_period_s
-    plant = control.ss(phi, gamma[:, None], c[None, :], np.zeros((1, 1)), t)
+    plant = control.ss(phi, gamma[:, None], rotor_gain * c[None, :], np.zeros((1, 1)), t)
     law = control.tf(*admittance_filter(stiffness_n_per_mm, damping_n_s_per_m, t), t)
     # F is the force with which the hand pushes into the wall: more push moves the stop out (u = +x)
     closed = control.feedback(plant, law, sign=+1)
@@ -312,12 +327,15 @@ def predicted_boundary(
     k_range_n_per_mm: tuple[float, float],
     *,
     rtol: float = 1e-4,
+    stick: StickSlip | None = None,
 ) -> PredictedBoundary:
-    """K_min(B): bisection in log K of the largest pole modulus crossing 1 within the range."""
-    t = loop.command_period_s
+    """K_min(B): bisection in log K of the largest pole modulus crossing 1 within the range.
+
+    With `stick`, each K's loop carries the rotor's equivalent gain at the excitation's amplitude
+    (`point_verdict`); without, the rotor follows its driver (gain 1)."""
 
     def verdict(k: float) -> PolesVerdict:
-        return poles_verdict(closed_loop_poles(loop, hand, k, damping_n_s_per_m), t)
+        return point_verdict(loop, hand, k, damping_n_s_per_m, stick)
 
     lo, hi = k_range_n_per_mm
     v_lo, v_hi = verdict(lo), verdict(hi)
@@ -332,3 +350,151 @@ def predicted_boundary(
         else:
             lo = mid
     return PredictedBoundary(damping_n_s_per_m, hi, verdict(lo).frequency_hz)
+
+
+# ---- the rotor's stick-slip in the loop (a describing function) -------------------------------------
+@dataclass(frozen=True)
+class RotorModel:
+    """The USM rotor behind its driver (decision 0010), at the tip: it follows the position the driver
+    asks for, y_ref, with the speed v = (1 ± g)·dy_ref/dt + (y_ref - rotor)/τ, but stays stuck until
+    that speed exceeds stiction/τ and stops again once it falls below dead_band/τ."""
+
+    stiction_m: float
+    dead_band_m: float
+    loop_time_constant_s: float
+    direction_gain: float  # g: positive motion (1 + g) times the asked speed, negative (1 - g)
+
+
+@dataclass(frozen=True)
+class StickSlip:
+    """The rotor, and the force perturbation that excites the wall's loop (N at the tip)."""
+
+    rotor: RotorModel
+    excitation_n: float
+
+
+# the amplitudes (relative to the stiction) and frequencies the describing function is tabulated at
+_DF_AMPLITUDES = np.geomspace(0.05, 200.0, 40)
+_DF_FREQUENCIES_HZ = np.arange(5.0, 51.0, 2.5)
+_DF_CYCLES = 3  # the fundamental is taken over the last 3 periods, after at least 1 to settle
+_df_cache: dict[RotorModel, np.ndarray] = {}
+
+
+def rotor_describing_function(
+    rotor: RotorModel, amplitude_m: np.ndarray, frequency_hz: np.ndarray, *, step_s: float = 1e-4
+) -> np.ndarray:
+    """N(A, f): the rotor's fundamental over y_ref's, for y_ref = A·sin(2πft), complex, shape (A, f).
+
+    Found numerically: the rotor's explicit recurrence at step_s (the simulator's own step) driven
+    by every (A, f) at once, the Fourier coefficient at f taken over the last whole periods.
+    A stuck rotor gives 0; one that breaks free every cycle, |N| < 1 with a phase lag; a large
+    oscillation, N -> 1. It is the describing function of a nonlinearity with memory, so it
+    depends on f as well as A (the asked speed is 2πf·A).
+    """
+    amps, freqs = np.meshgrid(np.asarray(amplitude_m, float), np.asarray(frequency_hz, float), indexing="ij")
+    w = 2.0 * math.pi * freqs
+    # the stuck or slipping rotor repeats itself from the first period on: one settles it
+    n_steps = int(math.ceil((1 + _DF_CYCLES) / float(np.min(freqs)) / step_s))
+    t_end = n_steps * step_s
+    start = t_end - _DF_CYCLES / freqs  # each frequency's window: its last whole periods
+    up, down = 1.0 + rotor.direction_gain, 1.0 - rotor.direction_gain
+    inv_tau = 1.0 / rotor.loop_time_constant_s
+    breakaway, dead = rotor.stiction_m * inv_tau, rotor.dead_band_m * inv_tau
+    pos = np.zeros_like(amps)
+    y_prev = np.zeros_like(amps)
+    stuck = np.ones(amps.shape, dtype=bool)
+    acc_rotor = np.zeros(amps.shape, dtype=complex)
+    acc_ref = np.zeros(amps.shape, dtype=complex)
+    for i in range(1, n_steps + 1):
+        t = i * step_s
+        y = amps * np.sin(w * t)
+        v_ref = (y - y_prev) / step_s
+        demand = v_ref * np.where(v_ref > 0.0, up, down) + (y_prev - pos) * inv_tau
+        magnitude = np.abs(demand) - dead
+        moving = ~(stuck & (np.abs(demand) <= breakaway)) & (magnitude > 0.0)
+        stuck = ~moving
+        pos = pos + np.where(moving, np.copysign(magnitude, demand), 0.0) * step_s
+        y_prev = y
+        weight = np.where(t > start, np.exp(-1j * w * t), 0.0)
+        acc_rotor += pos * weight
+        acc_ref += y * weight
+    return acc_rotor / acc_ref
+
+
+def _df_table(rotor: RotorModel) -> np.ndarray:
+    table = _df_cache.get(rotor)
+    if table is None:
+        table = rotor_describing_function(rotor, _DF_AMPLITUDES * rotor.stiction_m, _DF_FREQUENCIES_HZ)
+        _df_cache[rotor] = table
+    return table
+
+
+def rotor_gain_at(rotor: RotorModel, amplitude_m: float, frequency_hz: float) -> float:
+    """|N(A, f)| from the tabulated describing function (linear in log A and in f; clamped to the table)."""
+    table = np.abs(_df_table(rotor))
+    la = np.log(np.clip(amplitude_m / rotor.stiction_m, _DF_AMPLITUDES[0], _DF_AMPLITUDES[-1]))
+    f = float(np.clip(frequency_hz, _DF_FREQUENCIES_HZ[0], _DF_FREQUENCIES_HZ[-1]))
+    per_f = np.array([np.interp(la, np.log(_DF_AMPLITUDES), table[:, j]) for j in range(table.shape[1])])
+    return float(np.interp(f, _DF_FREQUENCIES_HZ, per_f))
+
+
+@functools.lru_cache(maxsize=32)
+def _plant_response(loop: LoopModel, hand: HandModel, frequencies_hz: tuple[float, ...]) -> tuple[np.ndarray, ...]:
+    """F/u and y_ref/u of the discretised loop at each frequency; the same for every K and B of a grip."""
+    phi, gamma, c = discrete_loop(loop, hand)
+    n_plant = len(loop.plant_den) - 1
+    num = np.asarray(loop.plant_num, float) / loop.plant_den[0]
+    c_ref = np.zeros_like(c)
+    c_ref[:n_plant] = np.concatenate((np.zeros(n_plant + 1 - num.size), num))[1:]
+    z = np.exp(2j * math.pi * np.asarray(frequencies_hz) * loop.command_period_s)
+    eye = np.eye(phi.shape[0])
+    x_per_u = np.array([np.linalg.solve(zi * eye - phi, gamma) for zi in z])
+    return z, x_per_u @ c, x_per_u @ c_ref
+
+
+def loop_response(
+    loop: LoopModel,
+    hand: HandModel,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_m: float,
+    frequency_hz: Sequence[float],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At each frequency: the open loop L (law times plant, F back to F), the law x/F (m/N) and the
+    driver's asked position per setpoint, y_ref/u (the plant's output before the rotor), all complex."""
+    z, force_per_u, y_per_u = _plant_response(loop, hand, tuple(float(f) for f in frequency_hz))
+    lnum, lden = admittance_filter(stiffness_n_per_mm, damping_n_s_per_m, loop.command_period_s)
+    law = (lnum[0] * z + lnum[1]) / (lden[0] * z + lden[1])
+    return law * force_per_u, law, y_per_u
+
+
+def equivalent_rotor_gain(
+    loop: LoopModel, hand: HandModel, stiffness_n_per_mm: float, damping_n_s_per_m: float, stick: StickSlip
+) -> tuple[float, float]:
+    """The rotor's gain in the loop at the excitation's amplitude, and the frequency it is taken at.
+
+    The loop oscillates, if at all, where its phase crosses zero (positive feedback of the force);
+    there a force perturbation of excitation_n asks the driver for y_ref = F·|x/F|·|y_ref/u| and the
+    rotor passes |N(y_ref, f)| of it: 0 while that stays within the stiction, 1 far beyond it.
+    """
+    freqs = tuple(np.linspace(_DF_FREQUENCIES_HZ[0], loop.command_period_s**-1 / 2.0, 451))
+    open_loop, law, y_per_u = loop_response(loop, hand, stiffness_n_per_mm, damping_n_s_per_m, freqs)
+    phase = np.angle(open_loop)
+    crossings = np.nonzero((np.sign(phase[:-1]) != np.sign(phase[1:])) & (np.abs(phase[:-1]) < 1.0))[0]
+    if crossings.size == 0:
+        return 1.0, math.nan  # no frequency at which the loop can sustain an oscillation
+    i = int(crossings[np.argmax(np.abs(open_loop[crossings]))])
+    amplitude_m = stick.excitation_n * abs(law[i]) * abs(y_per_u[i])
+    return rotor_gain_at(stick.rotor, amplitude_m, float(freqs[i])), float(freqs[i])
+
+
+def point_verdict(
+    loop: LoopModel,
+    hand: HandModel,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_m: float,
+    stick: StickSlip | None = None,
+) -> PolesVerdict:
+    """The poles' verdict on one point: the loop as it is, or with the rotor's equivalent gain."""
+    gain = 1.0 if stick is None else equivalent_rotor_gain(loop, hand, stiffness_n_per_mm, damping_n_s_per_m, stick)[0]
+    poles = closed_loop_poles(loop, hand, stiffness_n_per_mm, damping_n_s_per_m, rotor_gain=gain)
+    return poles_verdict(poles, loop.command_period_s)

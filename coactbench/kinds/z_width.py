@@ -82,6 +82,9 @@ class Criteria(StrictModel):
     min_frequency_hz: float = Field(5.0, gt=0)
     # the passivity observer's running minimum may dip this far below zero (force noise x encoder counts)
     energy_tolerance_mj: float = Field(0.05, ge=0)
+    # the prediction's force perturbation: the contact's onset, about the force that slides the link onto
+    # the wall (the rig's back-driving force); on a rotor with stiction it decides whether the loop starts
+    excitation_n: float = Field(0.3, gt=0)
 
 
 class ZWidthPoint(StrictModel):
@@ -459,20 +462,39 @@ class SweepPrediction:
     boundaries: dict[tuple[str, float], Any]
 
 
+def stick_slip(model: ZWidthProtocol, rig: Any) -> Any:
+    """The rotor's stick-slip the prediction carries (analysis.zwidth.StickSlip), or None for a rotor
+    that follows its driver exactly (`sim.usm: linear`, or a rig file that describes no rotor)."""
+    from ..analysis.zwidth import RotorModel, StickSlip
+    from ..rig import UsmPhysics
+
+    usm = getattr(rig.sim, "usm", None)
+    if not isinstance(usm, UsmPhysics) or not usm.stiction_deg:
+        return None
+    tip_m_per_deg = math.radians(1.0) * rig.geometry.link_radius_m
+    rotor = RotorModel(
+        usm.stiction_deg * tip_m_per_deg,
+        usm.dead_band_deg * tip_m_per_deg,
+        usm.position_loop_time_constant_s,
+        usm.direction_gain_percent / 100.0,
+    )
+    return StickSlip(rotor, model.criteria.excitation_n)
+
+
 def predict(model: ZWidthProtocol, rig: Any) -> SweepPrediction:
     """The sampled-data loop's poles over the grid, and K_min(B) per grip (python-control, a few seconds)."""
-    from ..analysis.zwidth import closed_loop_poles, poles_verdict, predicted_boundary
+    from ..analysis.zwidth import point_verdict, predicted_boundary
 
-    loop = loop_model(model, rig)
+    loop, stick = loop_model(model, rig), stick_slip(model, rig)
     points = {}
     for p in model.grid():
         if p.stiffness_n_per_mm is not None:
-            poles = closed_loop_poles(loop, hand_model(model.grips[p.grip]), p.stiffness_n_per_mm, p.damping_n_s_per_m)
-            points[p.index] = poles_verdict(poles, loop.command_period_s)
+            hand = hand_model(model.grips[p.grip])
+            points[p.index] = point_verdict(loop, hand, p.stiffness_n_per_mm, p.damping_n_s_per_m, stick)
     ks = model.stiffness_n_per_mm
     k_range = (ks[0] / 8.0, ks[-1] * 8.0)
     bounds = {
-        (grip, b): predicted_boundary(loop, hand_model(model.grips[grip]), b, k_range)
+        (grip, b): predicted_boundary(loop, hand_model(model.grips[grip]), b, k_range, stick=stick)
         for grip in model.grips
         for b in model.damping_n_s_per_m
     }

@@ -28,3 +28,4 @@ criteria:                                            # the verdicts' thresholds
   floor_amplitude_n: 0.03       # ... from above this floor
   min_frequency_hz: 5.0         # slower is the operator's own motion
   energy_tolerance_mj: 0.05     # the passivity observer may dip this far below zero
+  excitation_n: 0.3             # the model's force perturbation at the contact's onset (decision 0013)

@@ -12,14 +12,18 @@ from scipy import signal
 from coactbench.analysis.zwidth import (
     HandModel,
     LoopModel,
+    RotorModel,
+    StickSlip,
     closed_loop_poles,
     continuous_model,
     dominant_frequency_hz,
     grid_boundary,
     oscillation,
     passivity_observer,
+    point_verdict,
     poles_verdict,
     predicted_boundary,
+    rotor_describing_function,
 )
 
 LOOP = LoopModel(
@@ -163,3 +167,68 @@ def test_the_predicted_boundary_is_where_the_poles_cross_the_unit_circle():
     assert slow.min_stable_k_n_per_mm > pb.min_stable_k_n_per_mm
     # a wall stable down to the range's low end says so
     assert predicted_boundary(LOOP, LIGHT, 30.0, (0.05, 50.0)).below_range
+
+
+# the built-in rig's rotor (rigs/paper-usm.yaml sim.usm) at the 0.16 m tip
+TIP_M_PER_DEG = math.radians(1.0) * 0.16
+PAPER_ROTOR = RotorModel(0.2 * TIP_M_PER_DEG, 0.05 * TIP_M_PER_DEG, 0.03, 0.10)
+
+
+def test_a_rotor_without_stick_slip_passes_every_oscillation_whole():
+    free = RotorModel(0.0, 0.0, 0.03, 0.0)
+    n = rotor_describing_function(free, np.array([1e-5, 1e-3]), np.array([7.0, 31.0, 48.0]))
+    np.testing.assert_allclose(n, 1.0, rtol=0, atol=1e-9)
+
+
+def _simulators_rotor_fundamental(amplitude_deg: float, frequency_hz: float) -> complex:
+    """The simulator's own rotor (devices/sim/usm.Rotor, written apart from the analysis) behind an
+    integrator plant fed so that its output is exactly A·sin(2πft): the rotor's fundamental over it."""
+    from coactbench.devices.sim.usm import Rotor
+    from coactbench.rig import load_rig
+
+    physics = load_rig().config.sim.usm
+    dt = 1e-4
+    rotor = Rotor(physics, np.zeros((1, 1)), np.ones(1), [1.0], dt)
+    rotor.reset(0.0)
+    x = [0.0]
+    w = 2 * math.pi * frequency_hz
+    n = int(math.ceil(4 / frequency_hz / dt))
+    start = n * dt - 3 / frequency_hz
+    acc_r = acc_y = 0j
+    for i in range(1, n + 1):
+        t = i * dt
+        y = amplitude_deg * math.sin(w * t)
+        position = rotor.step(x, (y - x[0]) / dt, 0.0)
+        if t > start:
+            e = complex(math.cos(w * t), -math.sin(w * t))
+            acc_r += position * e
+            acc_y += y * e
+    return acc_r / acc_y
+
+
+@pytest.mark.parametrize(("amplitude_deg", "frequency_hz"), [(0.02, 30.0), (0.05, 30.0), (0.3, 12.0), (1.0, 40.0)])
+def test_the_describing_function_is_the_simulators_rotor(amplitude_deg, frequency_hz):
+    ours = rotor_describing_function(PAPER_ROTOR, np.array([amplitude_deg * TIP_M_PER_DEG]), np.array([frequency_hz]))[
+        0, 0
+    ]
+    theirs = _simulators_rotor_fundamental(amplitude_deg, frequency_hz)
+    assert abs(ours - theirs) < 1e-6
+
+
+def test_the_describing_function_is_zero_while_stuck_and_one_far_beyond_the_stiction():
+    n = rotor_describing_function(PAPER_ROTOR, PAPER_ROTOR.stiction_m * np.array([0.05, 200.0]), np.array([6.0]))
+    assert abs(n[0, 0]) < 1e-9  # a slow, small motion never breaks the rotor free
+    assert abs(n[1, 0]) == pytest.approx(1.0, abs=0.01)
+
+
+def test_stiction_holds_walls_the_linear_loop_cannot_and_a_large_excitation_undoes_it():
+    linear = predicted_boundary(LOOP, FIRM, 0.0, (0.05, 50.0)).min_stable_k_n_per_mm
+    held = predicted_boundary(LOOP, FIRM, 0.0, (0.05, 50.0), stick=StickSlip(PAPER_ROTOR, 0.3))
+    harder = predicted_boundary(LOOP, FIRM, 0.0, (0.05, 50.0), stick=StickSlip(PAPER_ROTOR, 0.6))
+    assert held.min_stable_k_n_per_mm < harder.min_stable_k_n_per_mm < linear
+    huge = predicted_boundary(LOOP, FIRM, 0.0, (0.05, 50.0), stick=StickSlip(PAPER_ROTOR, 1000.0))
+    assert huge.min_stable_k_n_per_mm == pytest.approx(linear, rel=0.01)
+    # a point the linear loop calls unstable, held by the rotor's stiction at 0.3 N
+    k = 0.5 * (held.min_stable_k_n_per_mm + linear)
+    assert not point_verdict(LOOP, FIRM, k, 0.0).stable
+    assert point_verdict(LOOP, FIRM, k, 0.0, StickSlip(PAPER_ROTOR, 0.3)).stable

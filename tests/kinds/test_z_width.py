@@ -126,3 +126,26 @@ def test_point_labels_are_file_names():
     assert point_label(ZWidthPoint(index=12, stiffness_n_per_mm=None, damping_n_s_per_m=0.0, grip="a")) == (
         "p012_rigid_B0_a"
     )
+
+
+def test_on_the_built_in_rig_the_measured_boundary_is_the_stick_slip_models(tmp_path, builtin_rig, paper_rig):
+    """Issue 15's must-show on the example's grid (72 points): the linear loop alone put the firm grip's
+    K_min 36 % above the measured one (decision 0013); with the rotor's stiction in the loop every row
+    is within 20 %."""
+    from coactbench.sweep import run_sweep
+
+    loaded = load_protocol(EXAMPLE, builtin_rig.config)
+    result = run_sweep(loaded, builtin_rig, tmp_path / "zw", seed=0, workers=2)
+    assert result.status == "complete", result.reason
+    rows = result.results["boundary"]["value"]
+    assert len(rows) == 4
+    for row in rows:
+        assert row["agreement_percent"] is not None, row
+        assert abs(row["agreement_percent"]) <= 20.0, row
+    # the same measurement against the linear loop's prediction (the rig whose rotor follows its driver)
+    from coactbench.kinds.z_width import predict
+
+    linear = predict(loaded.model, paper_rig.config).boundaries
+    firm = next(r for r in rows if r["grip"] == "firm" and r["damping_n_s_per_m"] == 0)
+    k_linear = linear[("firm", 0.0)].min_stable_k_n_per_mm
+    assert (firm["measured_boundary_k_n_per_mm"] - k_linear) / k_linear < -0.2
