@@ -92,6 +92,18 @@ class _NoRoom(OSError):
 _NO_ROOM = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT}
 # what a flush may add besides whole chunks: chunk-index blocks, object-header updates, the free-space manager
 _METADATA_SLACK_BYTES = 64 * 1024
+# The final form (the copy the close writes) stores the sample and truth channels byte-shuffled and
+# deflated at level 1: zlib is in every HDF5 build, so every reader opens it (lzf is h5py's own). The
+# SWMR file the run writes stays uncompressed: a flush every 0.5 s rewrites a partly filled chunk, which
+# compressed would be rewritten elsewhere in the file at each flush (201 B a sample instead of 124 at
+# 500 rows a flush) and cost the loop ~5 ms a flush; decision 0020.
+FINAL_FILTERS: dict[str, Any] = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+# the force is kept raw: its sensor noise fills the low bytes, and deflate saves 11 % of it for 40 % of the time
+RAW_IN_FINAL = frozenset({"samples/force"})  # paths in the file
+# rows the compressed copy moves at a time (whole chunks of 4096 rows): 1.5 MB of the force
+COPY_ROWS = 1 << 16
+# a filtered chunk's index entry holds its size and filter mask besides its address: at most this much more
+_CHUNK_INDEX_ENTRY_BYTES = 32
 
 
 def _reached(step: str) -> None:
@@ -552,6 +564,27 @@ class RunWriter:
         os.close(self._fd)
         self.final_form = self._write_final_form(final)
 
+    def _deflate_slack_bytes(self) -> int:
+        """What the compressed copy may need beyond the SWMR file's size: deflate's worst case on every chunk.
+
+        zlib's compressBound: a chunk that does not compress comes out at most n/4096 + n/16384 +
+        n/2**25 + 13 bytes longer (HDF5 keeps such a chunk raw when deflate runs out of room, which is
+        shorter still), and a filtered chunk's index entry also records its size and filter mask.
+        """
+        row_bytes = {
+            f"samples/{name}": np.dtype(dtype).itemsize * int(np.prod(shape)) for name, dtype, shape, _ in CHANNELS
+        }
+        row_bytes.update({f"truth/{name}": 8 for name in self.truth_names})
+        chunks = -(-self.n_rows // self.chunk)
+        slack = 0
+        for path, width in row_bytes.items():
+            if path in RAW_IN_FINAL:
+                continue
+            chunk_bytes = self.chunk * width
+            per_chunk = (chunk_bytes >> 12) + (chunk_bytes >> 14) + (chunk_bytes >> 25) + 13 + _CHUNK_INDEX_ENTRY_BYTES
+            slack += chunks * per_chunk
+        return slack
+
     def _write_final_form(self, final: dict[str, Any]) -> bool:
         """The final form in a copy beside the run file, fsynced and renamed over it; False if there was no room.
 
@@ -560,11 +593,11 @@ class RunWriter:
         """
         tmp = self.path.with_name(f".{self.path.name}.closing")
         size = self.path.stat().st_size
-        if not _room_for_copy(self.path.parent, size):
+        if not _room_for_copy(self.path.parent, size + self._deflate_slack_bytes()):
             return False  # the SWMR file stays: it reads with its final state
         try:
             tmp.unlink(missing_ok=True)
-            shutil.copyfile(self.path, tmp)
+            _copy_compressed(self.path, tmp)
             _reached("copied")
             f = h5py.File(tmp, "r+")
             try:
@@ -587,6 +620,58 @@ class RunWriter:
             tmp.unlink(missing_ok=True)  # the disk filled during the copy: the SWMR file stays
             return False
         return True
+
+
+def _copy_compressed(src: Path, dst: Path) -> None:
+    """A copy of the closed SWMR file whose sample and truth channels are compressed (FINAL_FILTERS).
+
+    Everything else (root attributes, /protocol, /rig, /entry and its soft link, /events, /recorder)
+    is copied as it is, by HDF5 (H5Ocopy) or attribute by attribute with its stored type. The
+    values are the same bytes, so samples_sha256 still holds. Channels are copied COPY_ROWS rows
+    at a time, whole chunks each, so each chunk is compressed once and memory stays bounded.
+    """
+    source = h5py.File(src, "r")
+    try:
+        target = h5py.File(dst, "w", libver="latest")
+        try:
+            _copy_attrs(source, target)
+            for name in source:
+                link = source.get(name, getlink=True)
+                if isinstance(link, (h5py.SoftLink, h5py.ExternalLink)):
+                    target[name] = link
+                elif name in ("samples", "truth") and isinstance(source[name], h5py.Group):
+                    _copy_channels(source[name], target.create_group(name), name)
+                else:
+                    source.copy(source[name], target, name=name)
+        except BaseException:
+            _ABANDONED.append(target)  # a handle whose writes failed is never torn down (see RunWriter._abandon)
+            raise
+        target.close()
+    finally:
+        source.close()
+
+
+def _copy_attrs(source: Any, target: Any) -> None:
+    """An object's attributes, each with the type it is stored as (fixed or variable-length text, arrays)."""
+    for key in source.attrs:
+        target.attrs.create(key, source.attrs[key], dtype=source.attrs.get_id(key).dtype)
+
+
+def _copy_channels(source: h5py.Group, target: h5py.Group, group: str) -> None:
+    _copy_attrs(source, target)
+    for name in source:
+        ds = source[name]
+        if not isinstance(ds, h5py.Dataset) or ds.chunks is None:
+            source.copy(ds, target, name=name)
+            continue
+        filters = {} if f"{group}/{name}" in RAW_IN_FINAL else FINAL_FILTERS
+        out = target.create_dataset(
+            name, shape=ds.shape, maxshape=ds.maxshape, chunks=ds.chunks, dtype=ds.dtype, **filters
+        )
+        _copy_attrs(ds, out)
+        step = max(COPY_ROWS // ds.chunks[0], 1) * ds.chunks[0]
+        for start in range(0, ds.shape[0], step):
+            out[start : start + step] = ds[start : start + step]
 
 
 def _new_chunk_bytes(start: int, stop: int, chunk_rows: int, row_bytes: int) -> int:

@@ -44,7 +44,7 @@ def half_copy(src, dst):
     with open(dst, 'wb') as fh:
         fh.write(data[: len(data) // 2])
     die()
-writer.shutil.copyfile = half_copy
+writer._copy_compressed = half_copy
 """,
     # the copy reopened read-write, some of its root attributes rewritten (the moment that used to break files)
     "while the copy's attributes are rewritten": """

@@ -341,3 +341,65 @@ def test_long_text_is_cut_whole_characters_in_the_live_table_and_kept_whole_at_c
         assert f["events"]["message"][0].decode("utf-8") == "é" * 200
     w.close("complete")
     assert read_run(w.path).events[0].message == message
+
+
+# ---- the compressed final form (issue 14, decision 0020) ----------------------------------------------------
+
+
+def _closed_with(tmp_path: Path, monkeypatch, rows: np.ndarray) -> tuple[Path, int, RunWriter]:
+    """A run of these force rows (n x 3) closed to its final form, and the SWMR file's size before the copy."""
+    from coactbench.storage import writer as writer_module
+
+    sizes: dict[str, int] = {}
+    path = tmp_path / "final.h5"
+    monkeypatch.setattr(writer_module, "_reached", lambda step: sizes.setdefault(step, path.stat().st_size) and None)
+    w = RunWriter(
+        path,
+        attrs={"kind": "step", "name": "final", "tare_mean_n": [0.1, 0.2, 0.3]},
+        protocol_yaml="kind: step\n",
+        rig_yaml="rig_id: test\n",
+        truth_names={"link": "deg", "slip": ""},
+    )
+    for k, force in enumerate(rows):
+        w.append(k / 1000, force[0], force[1], float(k % 7), tuple(force), k % 3, 0.0, truth=(force[2], 0.0))
+    w.event(0.5, "info", "one event", code="info")
+    w.close("complete")
+    assert w.final_form
+    return path, sizes["swmr-closed"], w
+
+
+def test_the_final_form_compresses_the_channels_and_keeps_every_value(tmp_path, monkeypatch):
+    rng = np.random.default_rng(0)
+    rows = np.round(rng.standard_normal((20_000, 3)), 3)
+    path, swmr_bytes, _ = _closed_with(tmp_path, monkeypatch, rows)
+    with h5py.File(path, "r") as f:  # plain h5py: no SWMR flag, deflate is in every HDF5 build
+        for name in ("t", "command", "constraint", "link", "mode", "tick_late"):
+            ds = f["samples"][name]
+            assert (ds.compression, ds.compression_opts, ds.shuffle) == ("gzip", 1, True), name
+            assert ds.chunks == (4096,)
+        assert f["samples/force"].compression is None  # its noise does not compress enough to be worth it
+        assert f["truth/link"].compression == "gzip"
+        assert np.array_equal(f["samples/force"][...], rows)
+        assert np.array_equal(f["samples/command"][...], rows[:, 0])
+        assert np.array_equal(f["truth/link"][...], rows[:, 2])
+        # the attributes keep their stored types, the NeXus link stays a link
+        assert list(f.attrs["tare_mean_n"]) == [0.1, 0.2, 0.3]
+        assert isinstance(f.get("entry/data", getlink=True), h5py.SoftLink)
+        assert list(f["samples"].attrs["auxiliary_signals"]) == ["command", "link"]
+        assert f["samples/mode"].attrs["enum_names"].tolist() == ["free", "constrained", "excitation"]
+    run = read_run(path)
+    assert run.final_form and run.computed_samples_sha256() == run.attrs["samples_sha256"]
+    assert path.stat().st_size < 0.8 * swmr_bytes  # t, mode, tick_late, the truth's slip are almost nothing
+
+
+def test_the_room_asked_for_the_compressed_copy_bounds_it_when_nothing_compresses(tmp_path, monkeypatch):
+    """Deflate can make incompressible chunks longer than they are raw: the copy's room covers that."""
+    rng = np.random.default_rng(1)
+    rows = rng.integers(0, 2**62, (20_000, 3)).view("<f8")  # every byte random, shuffled or not
+    path, swmr_bytes, w = _closed_with(tmp_path, monkeypatch, rows)
+    slack = w._deflate_slack_bytes()
+    assert 0 < slack < 0.01 * swmr_bytes
+    with h5py.File(path, "r") as f:
+        stored, raw = f["samples/command"].id.get_storage_size(), 20_000 * 8
+        assert stored >= 0.99 * raw  # deflate found nothing to take out
+    assert path.stat().st_size <= swmr_bytes + slack
