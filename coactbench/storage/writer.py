@@ -567,9 +567,10 @@ class RunWriter:
     def _deflate_slack_bytes(self) -> int:
         """What the compressed copy may need beyond the SWMR file's size: deflate's worst case on every chunk.
 
-        zlib's compressBound: a chunk that does not compress comes out at most n/4096 + n/16384 +
-        n/2**25 + 13 bytes longer (HDF5 keeps such a chunk raw when deflate runs out of room, which is
-        shorter still), and a filtered chunk's index entry also records its size and filter mask.
+        HDF5's deflate filter gives zlib an output buffer of ceil(1.001 n) + 12 bytes for a chunk of n
+        bytes (H5Z_DEFLATE_SIZE_ADJUST); a chunk that needs more fails the optional filter and is
+        stored as it is. So no chunk is stored more than ceil(n / 1000) + 12 bytes longer than raw, and
+        a filtered chunk's index entry also records its size and filter mask (_CHUNK_INDEX_ENTRY_BYTES).
         """
         row_bytes = {
             f"samples/{name}": np.dtype(dtype).itemsize * int(np.prod(shape)) for name, dtype, shape, _ in CHANNELS
@@ -581,7 +582,7 @@ class RunWriter:
             if path in RAW_IN_FINAL:
                 continue
             chunk_bytes = self.chunk * width
-            per_chunk = (chunk_bytes >> 12) + (chunk_bytes >> 14) + (chunk_bytes >> 25) + 13 + _CHUNK_INDEX_ENTRY_BYTES
+            per_chunk = -(-chunk_bytes // 1000) + 12 + _CHUNK_INDEX_ENTRY_BYTES
             slack += chunks * per_chunk
         return slack
 
