@@ -326,7 +326,8 @@ def _sample_period(t_s, n: int, block_rows: int, *, check: bool = True) -> float
         joined = block if last is None else np.concatenate(([last], block))
         steps[max(a - 1, 0) : a - 1 + block.size] = np.diff(joined)
         last = block[-1]
-    dt = float(np.median(steps))  # a sorted copy of the steps; the whole record's own median
+    # the whole record's own median, partitioned in place (the checks below do not care about order)
+    dt = float(np.median(steps, overwrite_input=True))
     if check and (np.any(steps <= 0) or np.max(np.abs(steps - dt)) > 0.01 * dt):
         raise ValueError("t_s must be uniformly sampled")
     return dt
