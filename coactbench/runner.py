@@ -16,8 +16,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .analysis.contact import BEGIN, END, ContactDetector
 from .controller import Controller
 from .devices.base import BlockSource, RigDevices, UsmFeedback, ZeroReading
@@ -124,22 +122,29 @@ class Supervisor:
                     raise SafetyTrip(f"limit: link speed {speed:.0f} deg/s exceeds {lim.max_speed_deg_s:g} deg/s")
             self._link_at_last_command = link_deg
 
-    def quiet(self, link_deg, constraint_deg, setpoint_deg: float, force_n, enabled: bool, late_s: float) -> bool:
-        """Whether check would pass every tick of a block (numpy arrays, its first tick a command
-        tick and late by late_s, the others not late); if so its command tick's link is taken as
-        check takes it. Else the block is judged tick by tick (check), which finds the first
-        tick that fails."""
+    def quiet(
+        self,
+        link_deg: list[float],
+        constraint_deg: list[float],
+        setpoint_deg: float,
+        force_n: list[tuple[float, float, float]],
+        enabled: bool,
+        late_s: float,
+    ) -> bool:
+        """Whether check would pass every tick of a block (its first tick a command tick and late
+        by late_s, the others not late); if so its command tick's link is taken as check takes
+        it. Else the block is judged tick by tick (check), which finds the first tick that fails.
+        The same comparisons as check's, over plain lists (a block is ten or so ticks)."""
         lim = self.limits
-        if not enabled or len(link_deg) == 0 or late_s > self.max_tick_late_s:
+        if not enabled or not link_deg or late_s > self.max_tick_late_s:
             return False
-        if np.abs(link_deg).max() > lim.angle_range_deg or np.abs(constraint_deg).max() > lim.angle_range_deg:
+        if max(map(abs, link_deg)) > lim.angle_range_deg or max(map(abs, constraint_deg)) > lim.angle_range_deg:
             return False
-        fx, fy, fz = force_n[:, 0], force_n[:, 1], force_n[:, 2]
-        if (fx * fx + fy * fy + fz * fz).max() > self._max_force_sq:
+        if max(fx * fx + fy * fy + fz * fz for fx, fy, fz in force_n) > self._max_force_sq:
             return False
-        if np.abs(setpoint_deg - constraint_deg).max() > lim.max_following_error_deg:
+        if max(abs(setpoint_deg - c) for c in constraint_deg) > lim.max_following_error_deg:
             return False
-        first = float(link_deg[0])
+        first = link_deg[0]
         if self._link_at_last_command is not None:
             if abs(first - self._link_at_last_command) * self.command_hz > lim.max_speed_deg_s:
                 return False
@@ -147,11 +152,12 @@ class Supervisor:
         return True
 
 
-def _contact_may_change(detector: ContactDetector, gap_deg) -> bool:
-    """Whether ContactDetector.update would report a change at some tick of a block of gaps."""
-    gap = np.abs(gap_deg)
+def _contact_may_change(detector: ContactDetector, link_deg: list[float], constraint_deg: list[float]) -> bool:
+    """Whether ContactDetector.update would report a change at some tick of a block."""
     th = detector.thresholds
-    return bool((gap < th.off_deg).any() if detector.touching else (gap >= th.on_deg).any())
+    if detector.touching:
+        return min(abs(lk - c) for lk, c in zip(link_deg, constraint_deg)) < th.off_deg
+    return max(abs(lk - c) for lk, c in zip(link_deg, constraint_deg)) >= th.on_deg
 
 
 @dataclass(frozen=True)
@@ -471,16 +477,15 @@ class _RunLoop:
             cmd = update(k0, t0, link, constraint, force)
             setpoint, mode = cmd.setpoint_deg, cmd.mode
             b = blocks.run_block(k0, n, sample_hz, setpoint)
-            ts = (np.arange(k0, k0 + n) / sample_hz).tolist()
-            usm, lnk = b.usm_deg, b.link_deg
+            ts = [k / sample_hz for k in range(k0, k0 + n)]
+            usm_l, lnk_l, force_l = b.usm_deg, b.link_deg, b.force_n
             calm = (
                 self.slip is None
                 and True not in b.slip
-                and quiet(lnk, usm, setpoint, b.force_n, b.enabled, late)
-                and (detector is None or not _contact_may_change(detector, lnk - usm))
+                and quiet(lnk_l, usm_l, setpoint, force_l, b.enabled, late)
+                and (detector is None or not _contact_may_change(detector, lnk_l, usm_l))
             )
-            usm_l, lnk_l, force_l = usm.tolist(), lnk.tolist(), b.force_n.tolist()
-            truth_l = b.truth.tolist() if b.truth is not None else [None] * n
+            truth_l = b.truth if b.truth is not None else [None] * n
             j = 0
             try:
                 if calm:
@@ -500,12 +505,12 @@ class _RunLoop:
                         feedback = UsmFeedback(ts[j], usm_l[j], lnk_l[j], b.enabled, False, b.slip[j], False)
                         tick_late = late if j == 0 else 0.0
                         self._judge(
-                            ts[j], setpoint, mode, feedback, lnk_l[j], tuple(force_l[j]), tick_late, truth_l[j], j == 0
+                            ts[j], setpoint, mode, feedback, lnk_l[j], force_l[j], tick_late, truth_l[j], j == 0
                         )
             except BaseException:
                 blocks.keep(j + 1)  # the rig stops where the run stopped
                 raise
-            constraint, link, force = usm_l[-1], lnk_l[-1], tuple(force_l[-1])
+            constraint, link, force = usm_l[-1], lnk_l[-1], force_l[-1]
 
     def _slipping(self, t: float, link: float, constraint: float, force_n: float, raised: bool) -> None:
         """A tick with the board's slip flag set: a new slip, or more of the one under way."""

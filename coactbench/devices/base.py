@@ -133,14 +133,15 @@ class TruthSource(Protocol):
 
 
 class BlockSamples(NamedTuple):
-    """A block source's readings of n sample ticks, one row per tick, as the per-tick reads give them."""
+    """A block source's readings of n sample ticks, one per tick, as the per-tick reads give them
+    (plain lists: a block is a command period, ten or so ticks, and the rows go to RunWriter.append)."""
 
-    usm_deg: Any  # np.ndarray (n,): the USM encoder (the board's feedback)
-    link_deg: Any  # np.ndarray (n,): the link encoder
-    force_n: Any  # np.ndarray (n, 3): the force, less the zero set
+    usm_deg: list[float]  # the USM encoder (the board's feedback)
+    link_deg: list[float]  # the link encoder
+    force_n: list[tuple[float, float, float]]  # the force, less the zero set
     slip: list[bool]  # the board's slip flag at each tick
     enabled: bool  # the board's enabled flag over the block (it changes only when the runner asks)
-    truth: Any  # np.ndarray (n, len(truth_names)), or None without a TruthSource
+    truth: list[tuple[float, ...]] | None  # TruthSource.truth_sample's, or None without one
 
 
 @runtime_checkable

@@ -8,8 +8,6 @@ In virtual time the runner may instead step the world a command period at a time
 
 from __future__ import annotations
 
-import numpy as np
-
 from ...rig import RigConfig
 from ..base import BlockSamples, DeviceIdentity, RigDevices, UsmFeedback, ZeroReading, zero_reading
 from ..clock import WallClock
@@ -149,7 +147,8 @@ class SimBlocks:
 
     def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockSamples:
         r = self.world.run_block(first_tick, n_ticks, sample_hz, setpoint_deg)
-        force = r.force_n - np.array(self.force.tare_n)
+        t0, t1, t2 = self.force.tare_n
+        force = [(f0 - t0, f1 - t1, f2 - t2) for f0, f1, f2 in r.force_n]  # read_n's zero
         return BlockSamples(r.usm_deg, r.link_deg, force, r.slip, self.world.enabled, r.truth)
 
     def keep(self, n_ticks: int) -> None:

@@ -75,6 +75,7 @@ class Rotor:
         self._q_pow, self._q_inv = q**k, q ** (-k.astype(float)) if q > 0.0 else np.ones(k.size)
         self._k = k.astype(float)
         self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._gain_shapes: dict[tuple[int, ...], np.ndarray] = {}
 
     def _discretised(self, rate: float) -> tuple[list[list[float]], list[float]]:
         cached = self._cache.get(rate)
@@ -99,11 +100,18 @@ class Rotor:
             self.rate = rate
             self.phi, self.gamma = self._discretised(rate)
 
-    def gains_at(self, t_s: np.ndarray) -> np.ndarray:
-        """drift_at's gain at many times at once."""
-        p = self.p
-        warm = 1.0 - np.exp(-t_s / p.thermal_time_constant_s)
-        return 1.0 - p.thermal_gain_drift_percent / 100.0 * warm
+    def step_gains(self, first_step: int, ticks: list[int]) -> np.ndarray:
+        """The gain of every physics step of these ticks from first_step: each tick's drift_at gain
+        at its start, as warm_to gives it, g(t) = (1 - d) + d e^(-t/T) with e^(-t/T) factored
+        into the first tick's and the (cached) ones of the block's shape."""
+        key = tuple(ticks)
+        shape = self._gain_shapes.get(key)
+        if shape is None:
+            starts = np.cumsum([0, *ticks[:-1]]) * self.dt
+            shape = np.repeat(np.exp(-starts / self.p.thermal_time_constant_s), ticks)
+            self._gain_shapes[key] = shape
+        d = self.p.thermal_gain_drift_percent / 100.0
+        return (1.0 - d) + (d * math.exp(-first_step * self.dt / self.p.thermal_time_constant_s)) * shape
 
     def plant_powers(self, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For the current rate, j = 0..length: Phi^j, Gamma_j (the sum of Phi^i Gamma, i < j), and
@@ -154,35 +162,37 @@ class Rotor:
                     regime = _MOVE if magnitude < vmax else _LIMIT
             end = min(n, i + self.run_max)
             length = end - i
+            # each regime's run of states r[i+1 .. end], and the demand it gives at steps i+1 .. end-1;
+            # `first`: the last step still in the regime (reductions first: most runs hold throughout)
+            first = length - 1
             if regime == _HOLD:
-                run = np.full(length, rotor)
-            elif regime == _LIMIT:
-                run = rotor + (s * vmax * dt) * self._k[1 : length + 1]
-            else:
-                # r[i+1] = q r[i] + f[i]: r[i+k] = q^k (r[i] + sum_l f[i+l] q^-(l+1))
-                f = (kv[i:end] - s * dz) * dt + (inv_tau * dt) * y_deg[i:end]
-                run = self._q_pow[1 : length + 1] * (rotor + np.cumsum(f * self._q_inv[1 : length + 1]))
-            # the regime of steps i+1 .. end-1, from the run's own states
-            d = kv[i + 1 : end] + (y_deg[i + 1 : end] - run[:-1]) * inv_tau
-            if regime == _HOLD:
-                bad = np.abs(d) > self.hold_deg_s
-            elif regime == _LIMIT:
-                bad = s * d - dz < vmax
-            else:
-                m = s * d - dz
-                bad = (m <= 0.0) | (m > vmax)
-            first = int(bad.argmax()) if length > 1 and bad.any() else length - 1
-            # steps i .. i+first are in the regime: the state after them is exact
-            r[i + 1 : i + first + 2] = run[: first + 1]
-            if regime == _HOLD:
+                ad = np.abs(kv[i + 1 : end] + (y_deg[i + 1 : end] - rotor) * inv_tau)
+                if length > 1 and ad.max() > self.hold_deg_s:
+                    first = int((ad > self.hold_deg_s).argmax())
+                r[i + 1 : i + first + 2] = rotor
                 v = 0.0
-            elif regime == _LIMIT:
-                v = s * vmax
             else:
-                last = float(d[first - 1]) if first > 0 else demand
-                v = last - s * dz
+                if regime == _LIMIT:
+                    run = rotor + (s * vmax * dt) * self._k[1 : length + 1]
+                else:
+                    # r[i+1] = q r[i] + f[i]: r[i+k] = q^k (r[i] + sum_l f[i+l] q^-(l+1))
+                    f = (kv[i:end] - s * dz) * dt + (inv_tau * dt) * y_deg[i:end]
+                    run = self._q_pow[1 : length + 1] * (rotor + np.cumsum(f * self._q_inv[1 : length + 1]))
+                m = s * (kv[i + 1 : end] + (y_deg[i + 1 : end] - run[:-1]) * inv_tau) - dz
+                if length > 1:
+                    if regime == _LIMIT:
+                        if m.min() < vmax:
+                            first = int((m < vmax).argmax())
+                    elif m.min() <= 0.0 or m.max() > vmax:
+                        first = int(((m <= 0.0) | (m > vmax)).argmax())
+                # steps i .. i+first are in the regime: the state after them is exact
+                r[i + 1 : i + first + 2] = run[: first + 1]
+                if regime == _LIMIT:
+                    v = s * vmax
+                else:
+                    v = s * float(m[first - 1]) if first > 0 else math.copysign(abs(demand) - dz, demand)
+                rotor = float(run[first])
             stuck = regime == _HOLD
-            rotor = float(run[first])
             i += first + 1
         self.rotor_deg, self.y_ref_deg, self.speed_deg_s, self.stuck = rotor, float(y_deg[-1]), v, stuck
         return r

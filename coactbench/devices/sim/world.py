@@ -30,7 +30,7 @@ import numpy as np
 
 from ... import lti
 from ...rig import RigConfig
-from .hand import Hand
+from .hand import Hand, HandTarget
 from .usm import Rotor
 from .variation import varied
 
@@ -44,11 +44,11 @@ _JITTER_TAKES = ((1, 0), (2, 1))
 class BlockRecord(NamedTuple):
     """run_block's samples, one per tick: as the per-tick reads give them."""
 
-    usm_deg: np.ndarray
-    link_deg: np.ndarray
-    force_n: np.ndarray  # n x 3, before the sensor's zero is taken off
+    usm_deg: list[float]
+    link_deg: list[float]
+    force_n: list[tuple[float, float, float]]  # before the sensor's zero is taken off
     slip: list[bool]
-    truth: np.ndarray  # n x len(World.TRUTH)
+    truth: list[tuple[float, ...]]  # World.TRUTH's channels
 
 
 class World:
@@ -87,6 +87,7 @@ class World:
         self.force_bow_n = fs.nonlinearity_percent_fs / 100.0 * fs.range_n
         self.force_noise_n = sim.force_noise_n
         self.force_zero_n = list(self.variation.get("force_zero_n", (0.0, 0.0, 0.0)))
+        self._force_zero_np = np.array(self.force_zero_n)
 
         # USM + driver plant, state space in degrees; Phi^k and Gamma_k cached per step count
         a, b, c, _d = lti.tf2ss(sim.plant.num, sim.plant.den)
@@ -361,25 +362,54 @@ class World:
         assert rotor is not None
         dt, s0 = self.dt, first_step
         n = sum(ticks)
-        starts = np.cumsum([0, *ticks[:-1]]) + s0
-        gains = rotor.gains_at(starts * dt)
-        rotor.warm_to(float(starts[0]) * dt)
+        rotor.warm_to(s0 * dt)
         # the bandwidth factor falls with time, rounded: the same at both ends is the same throughout
         changes: list[tuple[int, float]] = []  # (step, time) where a tick's factor differs from the last
-        if rotor.drift_at(float(starts[-1]) * dt)[1] != rotor.rate:
-            rate = rotor.rate
-            for m in range(1, len(ticks)):
-                t_m = float(starts[m]) * dt
-                if rotor.drift_at(t_m)[1] != rate:
-                    rate = rotor.drift_at(t_m)[1]
-                    changes.append((int(starts[m] - s0), t_m))
+        if rotor.drift_at((s0 + n - ticks[-1]) * dt)[1] != rotor.rate:
+            rate, start = rotor.rate, s0
+            for k in ticks[:-1]:
+                start += k
+                if rotor.drift_at(start * dt)[1] != rate:
+                    rate = rotor.drift_at(start * dt)[1]
+                    changes.append((start - s0, start * dt))
         changes.append((n, 0.0))
         y = np.empty(n + 1)
         y[0] = rotor.y_ref_deg
+        u, pending = self.u_delayed, self.pending
+        while pending and pending[0][0] <= s0:
+            u = pending.popleft()[1]
+        if len(changes) == 1:
+            # one discretisation over the block: the output is the held input's response plus,
+            # for each change of the delayed setpoint at step c, the step response from c (linearity)
+            p, g, cp, cg = rotor.plant_powers(n)
+            x0 = self.x
+            y[1:] = cp[1 : n + 1] @ x0 + cg[1 : n + 1] * u
+            x = p[n] @ x0 + g[n] * u
+            while pending and pending[0][0] < s0 + n:
+                c, value = pending.popleft()
+                c -= s0
+                y[c + 1 :] += cg[1 : n - c + 1] * (value - u)
+                x += g[n - c] * (value - u)
+                u = value
+        else:
+            x = self._plant_segments(y, s0, n, changes)
+            u = self.u_delayed
+        gains = rotor.step_gains(s0, ticks)
+        y[1:] *= gains
+        self.x = x.tolist()
+        self.u_delayed = u
+        r = rotor.follow(y)
+        rotor.gain = float(gains[-1])
+        return r
+
+    def _plant_segments(self, y: np.ndarray, s0: int, n: int, changes: list[tuple[int, float]]) -> np.ndarray:
+        """The plant's output (before the gain) into y[1:], segment by segment: a block in which the
+        bandwidth factor changes (at the steps in `changes`); the state after, u_delayed updated."""
+        rotor = self.rotor
+        assert rotor is not None
         x = np.array(self.x)
         u, pending = self.u_delayed, self.pending
-        pos = 0
-        change = 0
+        pos = change = 0
         while pos < n:
             if pos == changes[change][0]:
                 rotor.warm_to(changes[change][1])
@@ -394,12 +424,8 @@ class World:
             y[pos + 1 : stop + 1] = cp[1 : length + 1] @ x + cg[1 : length + 1] * u
             x = p[length] @ x + g[length] * u
             pos = stop
-        y[1:] *= np.repeat(gains, ticks)
-        self.x = [float(v) for v in x]
         self.u_delayed = u
-        r = rotor.follow(y)
-        rotor.gain = float(gains[-1])
-        return r
+        return x
 
     def _step_fine(self, n_steps: int, target) -> None:
         dt, inv_j = self.dt, 1.0 / self.inertia
@@ -498,24 +524,29 @@ class World:
         self._snap = self._snapshot((first_tick, n_ticks, sample_hz, setpoint_deg))
         self._snap_rng = {}
         dt = self.dt
-        ticks, at = [], self.steps
-        for m in range(n_ticks):
-            end = int(round((first_tick + m) / sample_hz / dt))
-            ticks.append(max(end - at, 0))
-            at = max(at, end)
+        ticks = self._block_ticks(first_tick, n_ticks, sample_hz)
         # the setpoint goes out after the first tick's steps; it reaches the plant a delay later
         self._queue_setpoint(setpoint_deg, self.steps + ticks[0])
         active = [k for k in ticks if k > 0]
         fast = bool(active) and self.enabled and self.rotor is not None and not self._contact_near(active[0])
+        if fast and len(active) == n_ticks and self._link_still():
+            return self._still_block(ticks)
         if fast:
             saved, first_step = self._usm_save(), self.steps
             r = self._usm_run(active, first_step)
             reach = self._excursions_rad(r, active) if self.hand.link_attached else [0.0] * len(active)
         rows: list[tuple[float, ...]] = []
         offset = j = 0
-        for k in ticks:
+        target, have_target = None, False
+        if fast and self.hand.link_attached and len(set(ticks)) == 1:
+            j, target = self._hand_run(ticks[0], r, reach, rows)
+            offset, have_target = j * ticks[0], j < n_ticks
+        for k in ticks[j:]:
             if k > 0 and fast:
-                target = self.hand.target(self.steps * dt, self.link_rad, self.contact)
+                if have_target:  # the tick _hand_run stopped at: its target is asked for once
+                    have_target = False
+                else:
+                    target = self.hand.target(self.steps * dt, self.link_rad, self.contact)
                 link = self._link_tick(k, target, 0.0, reach[j])
                 if link is not None:
                     self._exact_done(k, float(r[offset + k]) * DEG + self.slip_rad, link)
@@ -543,11 +574,100 @@ class World:
                     self.hand_force_n,
                     self.contact_force_n,
                     self.slip_rad,
+                    self.slip_latch,  # the board's flag, read (and cleared) at every tick
                 )
             )
-            self.slip_latch, rows_slip = False, self.slip_latch
-            rows[-1] += (rows_slip,)
-        return self._read_block(rows)
+            self.slip_latch = False
+        cons, links, w, hand_f, contact_f, slip, flags = (list(c) for c in zip(*rows))
+        return self._read_block(cons, links, w, hand_f, contact_f, slip, flags)
+
+    def _hand_run(self, k: int, r_deg: np.ndarray, reach: list[float], rows: list) -> tuple[int, HandTarget | None]:
+        """run_block's ticks of k steps with the link in the hand, for as long as each takes the link's
+        exact step (_link_tick's arithmetic, written out) beside the USM's run r_deg: their states
+        are appended to rows. Returns how many ticks were done, and the target the hand gave for
+        the first one that was not (None when all were)."""
+        dt, span = self.dt, k * self.dt
+        e00, e01, e02, e03, e10, e11, e12, e13 = self._link_exact(k, True)
+        kh, bh, friction, clr = self.k_hand, self.b_hand, self.friction_n_m, self.clearance_rad
+        slip, radius, target_of = self.slip_rad, self.radius_m, self.hand.target
+        th, w, cons_prev, cw = self.link_rad, self.link_w, self.constraint_rad, self.constraint_w
+        steps, contact, flag = self.steps, self.contact, self.slip_latch
+        ends = r_deg[k::k].tolist()
+        done, target, hand_force = 0, None, self.hand_force_n
+        for m, end in enumerate(ends):
+            target = target_of(steps * dt, th, contact)
+            if target is None or w == 0.0:
+                break
+            if abs(th - cons_prev) + (abs(w) * span * 2.0 + 0.002 + reach[m]) >= clr:
+                break  # a contact within reach
+            sgn = 1.0 if w > 0 else -1.0
+            p, v = target
+            const = kh * p + bh * v - sgn * friction
+            ramp = kh * v
+            th1 = e00 * th + e01 * w + e02 * const + e03 * ramp
+            w1 = e10 * th + e11 * w + e12 * const + e13 * ramp
+            if w1 * sgn <= 0.0:
+                break  # the link stops or turns within the tick
+            hand_force = (kh * (p + v * span - th1) + bh * (v - w1)) / radius
+            cons = end * DEG + slip
+            cw = (cons - cons_prev) / span
+            th, w, cons_prev, contact = th1, w1, cons, False
+            steps += k
+            rows.append((cons, th, w, hand_force, 0.0, slip, flag))
+            flag = False
+            done += 1
+        else:
+            target = None
+        if done:
+            self.link_rad, self.link_w, self.constraint_rad, self.constraint_w = th, w, cons_prev, cw
+            self.hand_force_n, self.contact_force_n, self.contact = hand_force, 0.0, False
+            self.steps, self.slip_latch = steps, False
+            self.t_s = steps * dt
+        return done, target
+
+    def _link_still(self) -> bool:
+        """Whether the link stays where it is through a block: off the hand (a hand whose target is
+        the base's None), at rest; its exact step is then the identity (_link_tick)."""
+        return not self.hand.link_attached and self.link_w == 0.0 and type(self.hand).target is Hand.target
+
+    def _still_block(self, ticks: list[int]) -> BlockRecord:
+        """run_block with the link still (_link_still) and every tick stepping: the USM's steps at
+        once, and each tick's end state as _exact_done leaves it, without a tick loop."""
+        first_step = self.steps
+        r = self._usm_run(ticks, first_step)
+        slip = self.slip_rad
+        cons = [v * DEG + slip for v in r[np.cumsum(ticks)].tolist()]
+        last = cons[-2] if len(ticks) > 1 else self.constraint_rad
+        self.constraint_w = (cons[-1] - last) / (ticks[-1] * self.dt)
+        self.constraint_rad = cons[-1]
+        self.hand_force_n = self.contact_force_n = 0.0
+        self.contact = False
+        self.steps = first_step + sum(ticks)
+        self.t_s = self.steps * self.dt
+        flags = [self.slip_latch] + [False] * (len(ticks) - 1)
+        self.slip_latch = False
+        return self._read_block(cons, self.link_rad, 0.0, 0.0, 0.0, self.slip_rad, flags)
+
+    def _block_ticks(self, first_tick: int, n_ticks: int, sample_hz: float) -> list[int]:
+        """The physics steps of each tick, as advance_to counts them (a tick whose end rounds to a
+        step already taken has none)."""
+        dt, at = self.dt, self.steps
+        last = first_tick + n_ticks - 1
+        per_tick = round(1.0 / (sample_hz * dt))
+        if (
+            abs(1.0 / (sample_hz * dt) - per_tick) < 1e-9
+            and int(round(first_tick / sample_hz / dt)) == first_tick * per_tick
+            and int(round(last / sample_hz / dt)) == last * per_tick
+            and at == (first_tick - 1) * per_tick
+        ):
+            # a whole number of steps per tick: every tick end is a multiple (the rounding is far below a step)
+            return [per_tick] * n_ticks
+        ticks = []
+        for m in range(n_ticks):
+            end = int(round((first_tick + m) / sample_hz / dt))
+            ticks.append(max(end - at, 0))
+            at = max(at, end)
+        return ticks
 
     def keep(self, n_ticks: int) -> None:
         """Take the last run_block back to the state after its first n_ticks ticks (a stop there):
@@ -603,29 +723,39 @@ class World:
             offset += t
         return out
 
-    def _read_block(self, rows: list[tuple[float, ...]]) -> BlockRecord:
-        """The sensors over a block's ticks, as usm_deg, link_deg and force_n read them tick by tick."""
-        n = len(rows)
-        state = np.array(rows)
-        cons, link, w, hand_f, contact_f, slip = (state[:, i] for i in range(6))
+    def _read_block(self, cons: list[float], link, w, hand_f, contact_f, slip, flags: list[bool]) -> BlockRecord:
+        """The sensors over a block's ticks, as usm_deg, link_deg and force_n read them tick by tick
+        (the same arithmetic, the same random draws in the same order); the states per tick, as
+        lists, or one float for a state that holds over the block. Plain floats: a block is ten
+        or so ticks, where a numpy call costs more than the Python loop."""
+        n = len(flags)
         jitter = self._jitter_draws(n)
-        usm = self._encoder_block(cons, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, jitter[0])
+        usm = self._encoder_list(cons, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, jitter[0])
+        links = link if isinstance(link, list) else [link] * n
         link_jitter = jitter[1][1::2] if jitter[1] is not None else None  # the link read is the second
-        link_deg = self._encoder_block(link, self.link_zero_deg, self.link_res_deg, self.link_enc, link_jitter)
-        truth = np.empty((n, len(self.TRUTH)))
-        truth[:, 0] = link / DEG - self.link_zero_deg
-        truth[:, 1] = cons / DEG - self.usm_zero_deg
-        truth[:, 2] = w / DEG
-        truth[:, 3] = hand_f
-        truth[:, 4] = contact_f
-        truth[:, 5] = slip / DEG
-        truth[:, 6] = self.setpoint_deg - self.usm_zero_deg
-        return BlockRecord(usm, link_deg, self._force_block(hand_f), [bool(r[6]) for r in rows], truth)
+        link_deg = self._encoder_list(links, self.link_zero_deg, self.link_res_deg, self.link_enc, link_jitter)
+        lz, uz, sp = self.link_zero_deg, self.usm_zero_deg, self.setpoint_deg - self.usm_zero_deg
+        per_tick = [x if isinstance(x, list) else [x] * n for x in (w, hand_f, contact_f, slip)]
+        truth: list[tuple[float, ...]] = [
+            (lk / DEG - lz, c / DEG - uz, v / DEG, h, f, s / DEG, sp)
+            for lk, c, v, h, f, s in zip(links, cons, *per_tick)
+        ]
+        return BlockRecord(usm, link_deg, self._force_list(hand_f, n), flags, truth)
 
-    def _jitter_draws(self, n_ticks: int) -> list[np.ndarray | None]:
+    def _jitter_draws(self, n_ticks: int) -> list[list[float] | None]:
         """The encoders' jitter draws over n_ticks ticks, each stream's blocks drawn in the order the
         per-tick reads would draw them."""
         encs = (self.usm_enc, self.link_enc)
+        jc0, jc1 = encs[0].jitter_counts, encs[1].jitter_counts
+        i0, i1 = self._jitter_i
+        if (not jc0 or i0 + n_ticks <= len(self._jitter[0])) and (not jc1 or i1 + 2 * n_ticks <= len(self._jitter[1])):
+            # no stream runs out within the block (almost every block): each takes its next draws
+            self._jitter_i[0] += n_ticks if jc0 else 0
+            self._jitter_i[1] += 2 * n_ticks if jc1 else 0
+            return [
+                self._jitter[0][i0 : i0 + n_ticks] if jc0 else None,
+                self._jitter[1][i1 : i1 + 2 * n_ticks] if jc1 else None,
+            ]
         refills = []  # (tick, position in the tick, stream): where a stream runs out of draws
         for which, (per_tick, first) in enumerate(_JITTER_TAKES):
             if encs[which].jitter_counts:
@@ -638,55 +768,76 @@ class World:
             self._snap_rng.setdefault("jitter", self._jitter_rng.bit_generator.state)
         for _, _, which in sorted(refills):
             new[which].append(self._jitter_rng.normal(0.0, 1.0, JITTER_BLOCK))
-        out: list[np.ndarray | None] = [None, None]
+        out: list[list[float] | None] = [None, None]
         for which, (per_tick, _) in enumerate(_JITTER_TAKES):
             if not encs[which].jitter_counts:
                 continue
             total, i = n_ticks * per_tick, self._jitter_i[which]
-            rest = self._jitter_np[which][i:]
+            rest = self._jitter[which][i:]
             if new[which]:
-                out[which] = np.concatenate([rest, *new[which]])[:total]
+                blocks = [b.tolist() for b in new[which]]
+                out[which] = [v for b in [rest, *blocks] for v in b][:total]
                 self._jitter_np[which] = new[which][-1]
-                self._jitter[which] = new[which][-1].tolist()
+                self._jitter[which] = blocks[-1]
                 self._jitter_i[which] = total - len(rest) - JITTER_BLOCK * (len(new[which]) - 1)
             else:
                 out[which] = rest[:total]
                 self._jitter_i[which] = i + total
         return out
 
-    def _encoder_block(
-        self, angle_rad: np.ndarray, zero_deg: float, res_deg: float, enc, draws: np.ndarray | None
-    ) -> np.ndarray:
-        """_encoder over many readings."""
-        deg = angle_rad / DEG - zero_deg
-        if enc.eccentricity_deg:
-            deg += enc.eccentricity_deg * np.sin(angle_rad + enc.eccentricity_phase_deg * DEG)
+    def _encoder_list(
+        self, angles_rad: list[float], zero_deg: float, res_deg: float, enc, draws: list[float] | None
+    ) -> list[float]:
+        """_encoder over many readings: the same arithmetic, term by term."""
+        e, phase, sin = enc.eccentricity_deg, enc.eccentricity_phase_deg * DEG, math.sin
         if enc.jitter_counts:
-            deg += enc.jitter_counts * res_deg * draws
-        # + 0.0: a count of -0.0 reads 0.0, as round() gives it
-        return (np.round(deg / res_deg) + 0.0) * res_deg
+            assert draws is not None
+            j = enc.jitter_counts * res_deg
+            if e:
+                return [
+                    round((a / DEG - zero_deg + e * sin(a + phase) + j * d) / res_deg) * res_deg
+                    for a, d in zip(angles_rad, draws)
+                ]
+            return [round((a / DEG - zero_deg + j * d) / res_deg) * res_deg for a, d in zip(angles_rad, draws)]
+        if e:
+            return [round((a / DEG - zero_deg + e * sin(a + phase)) / res_deg) * res_deg for a in angles_rad]
+        return [round((a / DEG - zero_deg) / res_deg) * res_deg for a in angles_rad]
 
-    def _force_block(self, true: np.ndarray) -> np.ndarray:
-        """force_n over many readings (n x 3), the noise drawn in the same blocks."""
-        n = len(true)
-        rest = self._noise_np[self._noise_i :]
-        if len(rest) >= n:
-            noise = rest[:n]
+    def _force_list(self, true, n: int) -> list[tuple[float, float, float]]:
+        """force_n over n readings, the noise drawn in the same blocks; true: the force per reading,
+        or one float for all."""
+        rest = self._noise[self._noise_i : self._noise_i + n]
+        if len(rest) == n:
+            noise = rest
             self._noise_i += n
         else:
             self._snap_rng.setdefault("force", self.rng.bit_generator.state)
-            blocks = [rest]
-            while sum(len(b) for b in blocks) < n:
-                blocks.append(self.rng.normal(0.0, self.force_noise_n, (NOISE_BLOCK, 3)))
-            noise = np.concatenate(blocks)[:n]
-            self._noise_np = blocks[-1]
-            self._noise = blocks[-1].tolist()
-            self._noise_i = n - len(rest) - NOISE_BLOCK * (len(blocks) - 2)
-        out = noise + np.array(self.force_zero_n)
-        rng_n = self.force_range_n
-        x = np.minimum(np.abs(true) / rng_n, 1.0)
-        out[:, self.force_axis] += true + np.copysign(4.0 * self.force_bow_n * x * (1.0 - x), true)
-        return np.clip(out, -rng_n, rng_n)
+            noise = list(rest)
+            while len(noise) < n:
+                self._noise_np = self.rng.normal(0.0, self.force_noise_n, (NOISE_BLOCK, 3))
+                self._noise = self._noise_np.tolist()
+                noise += self._noise
+            self._noise_i = NOISE_BLOCK - (len(noise) - n)
+            noise = noise[:n]
+        z0, z1, z2 = self.force_zero_n
+        rng_n, axis, bow4 = self.force_range_n, self.force_axis, 4.0 * self.force_bow_n
+        trues = true if isinstance(true, list) else [true] * n
+        # force_n's bow term, unless no force at all: adding 0.0 + 0.0 changes no reading
+        bow = isinstance(true, list) or true != 0.0
+        out = []
+        for (a, b, c), f in zip(noise, trues):
+            row = [a + z0, b + z1, c + z2]
+            if bow:
+                x = abs(f) / rng_n
+                if x > 1.0:
+                    x = 1.0
+                row[axis] += f + math.copysign(bow4 * x * (1.0 - x), f)
+            fx, fy, fz = row
+            if -rng_n <= fx <= rng_n and -rng_n <= fy <= rng_n and -rng_n <= fz <= rng_n:
+                out.append((fx, fy, fz))
+            else:
+                out.append((min(max(fx, -rng_n), rng_n), min(max(fy, -rng_n), rng_n), min(max(fz, -rng_n), rng_n)))
+        return out
 
     # ---- sensors ---------------------------------------------------------------------------
     def usm_deg(self) -> float:
