@@ -162,7 +162,9 @@ class RunData:
     unwritten_rows: int = 0  # rows inside the datasets' extent that never reached the file (a failed write)
     final_form: bool = True  # the root attributes hold the final status (else the durable record does)
     rows: int | None = None  # the sample rows (None: as many as samples["t"] holds)
-    scan: SampleScan | None = None  # the hash and non-finite counts a streaming read found
+    # a run read with `channels`: its hash and non-finite counts, found a block at a time when first asked for
+    scan_later: Callable[[], SampleScan] | None = field(default=None, repr=False)
+    _scan: SampleScan | None = field(default=None, init=False, repr=False)
 
     @property
     def status(self) -> str:
@@ -172,8 +174,16 @@ class RunData:
     def n(self) -> int:
         return int(self.samples["t"].shape[0]) if self.rows is None else self.rows
 
+    @property
+    def scan(self) -> SampleScan | None:
+        """The block-wise scan of a run read with `channels` (made on first use); None for a whole read."""
+        if self._scan is None and self.scan_later is not None:
+            self._scan = self.scan_later()
+        return self._scan
+
     def computed_samples_sha256(self) -> str:
-        return self.scan.sha256 if self.scan is not None else samples_sha256(self.samples)
+        scan = self.scan
+        return scan.sha256 if scan is not None else samples_sha256(self.samples)
 
     @property
     def samples_sha256(self) -> str:
@@ -182,8 +192,9 @@ class RunData:
 
     def nonfinite(self, name: str) -> int:
         """How many values of a floating-point channel are not finite numbers (NaN, infinite)."""
-        if self.scan is not None and name in self.scan.nonfinite:
-            return self.scan.nonfinite[name]
+        scan = self.scan
+        if scan is not None and name in scan.nonfinite:
+            return scan.nonfinite[name]
         data = self.samples[name]
         return int(data.size - np.count_nonzero(np.isfinite(data)))
 
@@ -386,7 +397,8 @@ def read_run(path: Path | str, *, with_truth: bool = True, channels: Iterable[st
 
     `channels`: None reads every sample channel whole. Otherwise only those are read whole; the
     samples' hash and the non-finite counts (`RunData.scan`) are computed over every row a block at
-    a time, and any other channel is read when first asked for (`Samples`, `RunData.column`).
+    a time when first needed, and any other channel is read when first asked for (`Samples`,
+    `RunData.column`). Every channel's dataset is checked either way.
     """
     path = Path(path)
     wanted = None if channels is None else tuple(channels)
@@ -401,7 +413,7 @@ def read_run(path: Path | str, *, with_truth: bool = True, channels: Iterable[st
             raise InputError(f"{path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
 
 
-def _scan(g: h5py.Group, n: int) -> SampleScan:
+def _scan_samples(g: h5py.Group, n: int) -> SampleScan:
     """The samples' SHA-256 and non-finite counts over rows 0..n, READ_BLOCK_ROWS rows at a time.
 
     The same digest as `samples_sha256` of the whole arrays: each channel's SHA-256 is fed its
@@ -495,9 +507,17 @@ def _read_body(
     # rows past the committed count are fill values HDF5 put in the grown extent, never data
     n = min(extent, record.rows) if record is not None else extent
     samples = {k: v[:n] for k, v in samples.items()}
-    scan = None
+    scan_later: Callable[[], SampleScan] | None = None
     if channels is not None:
-        scan = _scan(g, n)
+
+        def later() -> SampleScan:
+            with open_run_file(path) as again:
+                try:
+                    return _scan_samples(again["samples"], n)
+                except (OSError, KeyError, RuntimeError) as exc:
+                    raise InputError(f"{path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
+
+        scan_later = later
         layout = {name: (dtype, shape) for name, dtype, shape, _ in CHANNELS}
 
         def load(name: str) -> np.ndarray:
@@ -540,7 +560,7 @@ def _read_body(
         unwritten_rows=max(extent - n, 0),
         final_form=record is None and attrs.get("status") != "running",
         rows=None if channels is None else n,
-        scan=scan,
+        scan_later=scan_later,
     )
 
 

@@ -188,5 +188,5 @@ def test_figures_of_a_run_read_a_block_at_a_time_are_those_of_the_whole_run(anal
     monkeypatch.setattr(plotting, "READ_ROWS", 3000)
     monkeypatch.setattr(backdrive, "BLOCK_ROWS", 3000)
     lazy = load_report_run(path)
-    assert lazy.run.scan is not None  # read a block at a time
+    assert lazy.run.scan_later is not None  # read a block at a time
     assert [f["svg"] for f in run_context(0, lazy)["figures"]] == drawn_whole

@@ -432,7 +432,7 @@ def test_a_run_read_by_blocks_hashes_checks_and_reads_as_the_whole_read(example_
     path = example_run("free")
     whole = read_run(path, with_truth=False)
     lazy = read_run(path, with_truth=False, channels=("t",))
-    assert lazy.n == whole.n and lazy.scan is not None
+    assert lazy.n == whole.n and lazy.scan is not None and whole.scan is None
     # the hash of the rows fed a block at a time is the whole arrays', and the one the writer recorded
     assert lazy.computed_samples_sha256() == whole.computed_samples_sha256() == whole.attrs["samples_sha256"]
     assert {name: lazy.nonfinite(name) for name in ("t", "link", "force")} == {"t": 0, "link": 0, "force": 0}
