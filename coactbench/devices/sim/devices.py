@@ -146,10 +146,8 @@ class SimBlocks:
         self.world, self.force = world, force
 
     def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockSamples:
-        r = self.world.run_block(first_tick, n_ticks, sample_hz, setpoint_deg)
-        t0, t1, t2 = self.force.tare_n
-        force = [(f0 - t0, f1 - t1, f2 - t2) for f0, f1, f2 in r.force_n]  # read_n's zero
-        return BlockSamples(r.usm_deg, r.link_deg, force, r.slip, self.world.enabled, r.truth)
+        r = self.world.run_block(first_tick, n_ticks, sample_hz, setpoint_deg, self.force.tare_n)
+        return BlockSamples(r.usm_deg, r.link_deg, r.force_n, r.slip, self.world.enabled, r.truth)
 
     def keep(self, n_ticks: int) -> None:
         self.world.keep(n_ticks)

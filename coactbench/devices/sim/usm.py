@@ -74,7 +74,7 @@ class Rotor:
         self._q = q
         self._q_pow, self._q_inv = q**k, q ** (-k.astype(float)) if q > 0.0 else np.ones(k.size)
         self._k = k.astype(float)
-        self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._gain_shapes: dict[tuple[int, ...], np.ndarray] = {}
 
     def _discretised(self, rate: float) -> tuple[list[list[float]], list[float]]:
@@ -113,9 +113,12 @@ class Rotor:
         d = self.p.thermal_gain_drift_percent / 100.0
         return (1.0 - d) + (d * math.exp(-first_step * self.dt / self.p.thermal_time_constant_s)) * shape
 
-    def plant_powers(self, length: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def plant_powers(
+        self, length: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For the current rate, j = 0..length: Phi^j, Gamma_j (the sum of Phi^i Gamma, i < j), and
-        their outputs c Phi^j, c Gamma_j, so that x[j] = Phi^j x[0] + Gamma_j u for a held u."""
+        their outputs c Phi^j, c Gamma_j, so that x[j] = Phi^j x[0] + Gamma_j u for a held u; and
+        [Phi^j Gamma_j] and [c Phi^j  c Gamma_j], which take [x[0], u] at once."""
         table = self._powers.get(self.rate)
         if table is None or len(table[0]) <= length:
             n = max(length, 2 * len(table[0]) if table is not None else 0, 128)
@@ -127,7 +130,8 @@ class Rotor:
                 p[j + 1] = phi @ p[j]
                 g[j + 1] = phi @ g[j] + gamma
             c = np.array(self.c)
-            table = (p, g, p.transpose(0, 2, 1) @ c, g @ c)
+            cp, cg = p.transpose(0, 2, 1) @ c, g @ c
+            table = (p, g, cp, cg, np.concatenate([p, g[:, :, None]], axis=2), np.column_stack([cp, cg]))
             self._powers[self.rate] = table
         return table
 

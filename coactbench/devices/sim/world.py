@@ -46,7 +46,7 @@ class BlockRecord(NamedTuple):
 
     usm_deg: list[float]
     link_deg: list[float]
-    force_n: list[tuple[float, float, float]]  # before the sensor's zero is taken off
+    force_n: list[tuple[float, float, float]]  # less the sensor's zero (run_block's zero_n)
     slip: list[bool]
     truth: list[tuple[float, ...]]  # World.TRUTH's channels
 
@@ -127,6 +127,7 @@ class World:
         # generators' states before the block drew from them
         self._snap: tuple | None = None
         self._due_s: float | None = None  # where the clock's last wait put the world (defer_to)
+        self._zero_n = (0.0, 0.0, 0.0)  # the force sensor's zero, taken off run_block's readings
         self._snap_rng: dict[str, Any] = {}
 
     # ---- driven by the devices -------------------------------------------------------------
@@ -381,10 +382,10 @@ class World:
         if len(changes) == 1:
             # one discretisation over the block: the output is the held input's response plus,
             # for each change of the delayed setpoint at step c, the step response from c (linearity)
-            p, g, cp, cg = rotor.plant_powers(n)
-            x0 = self.x
-            y[1:] = cp[1 : n + 1] @ x0 + cg[1 : n + 1] * u
-            x = p[n] @ x0 + g[n] * u
+            _, g, _, cg, pu, cpu = rotor.plant_powers(n)
+            xu = [*self.x, u]
+            y[1:] = cpu[1 : n + 1] @ xu
+            x = pu[n] @ xu
             while pending and pending[0][0] < s0 + n:
                 c, value = pending.popleft()
                 c -= s0
@@ -420,7 +421,7 @@ class World:
             if pending and pending[0][0] < s0 + stop:
                 stop = pending[0][0] - s0
             length = stop - pos
-            p, g, cp, cg = rotor.plant_powers(length)
+            p, g, cp, cg, _, _ = rotor.plant_powers(length)
             y[pos + 1 : stop + 1] = cp[1 : length + 1] @ x + cg[1 : length + 1] * u
             x = p[length] @ x + g[length] * u
             pos = stop
@@ -515,13 +516,16 @@ class World:
         self.slip_latch = self.slip_latch or slipping
 
     # ---- a command period at a time (decision 0019) ------------------------------------------
-    def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockRecord:
+    def run_block(
+        self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float, zero_n=(0.0, 0.0, 0.0)
+    ) -> BlockRecord:
         """What the per-tick loop does over ticks first_tick .. first_tick + n_ticks - 1 with one
         setpoint: advance to the first tick, send the setpoint, read; advance to each next tick,
         read. The USM's steps are taken at once (_usm_run) while the link can step exactly
         beside them; from the first tick it cannot, the ticks are stepped as _advance does."""
         self._due_s = None  # the clock's wait for the first tick: its steps are this block's first
-        self._snap = self._snapshot((first_tick, n_ticks, sample_hz, setpoint_deg))
+        self._snap = self._snapshot((first_tick, n_ticks, sample_hz, setpoint_deg, zero_n))
+        self._zero_n = zero_n
         self._snap_rng = {}
         dt = self.dt
         ticks = self._block_ticks(first_tick, n_ticks, sample_hz)
@@ -673,7 +677,7 @@ class World:
         """Take the last run_block back to the state after its first n_ticks ticks (a stop there):
         the world, the hand and the random streams as the per-tick loop would have left them."""
         assert self._snap is not None
-        state, rotor, hand, hand_vars, (first_tick, _, sample_hz, setpoint_deg) = self._snap
+        state, rotor, hand, hand_vars, (first_tick, _, sample_hz, setpoint_deg, zero_n) = self._snap
         rng_states = self._snap_rng
         self.__dict__.clear()
         self.__dict__.update(state)
@@ -686,7 +690,7 @@ class World:
         if "jitter" in rng_states:
             self._jitter_rng.bit_generator.state = rng_states["jitter"]
         if n_ticks > 0:
-            self.run_block(first_tick, n_ticks, sample_hz, setpoint_deg)
+            self.run_block(first_tick, n_ticks, sample_hz, setpoint_deg, zero_n)
         self._snap = None
 
     def _snapshot(self, block: tuple) -> tuple:
@@ -804,8 +808,8 @@ class World:
         return [round((a / DEG - zero_deg) / res_deg) * res_deg for a in angles_rad]
 
     def _force_list(self, true, n: int) -> list[tuple[float, float, float]]:
-        """force_n over n readings, the noise drawn in the same blocks; true: the force per reading,
-        or one float for all."""
+        """force_n over n readings less the sensor's zero, the noise drawn in the same blocks; true:
+        the force per reading, or one float for all."""
         rest = self._noise[self._noise_i : self._noise_i + n]
         if len(rest) == n:
             noise = rest
@@ -820,6 +824,7 @@ class World:
             self._noise_i = NOISE_BLOCK - (len(noise) - n)
             noise = noise[:n]
         z0, z1, z2 = self.force_zero_n
+        t0, t1, t2 = self._zero_n  # the sensor's zero, as SimForceSensor.read_n takes it off
         rng_n, axis, bow4 = self.force_range_n, self.force_axis, 4.0 * self.force_bow_n
         trues = true if isinstance(true, list) else [true] * n
         # force_n's bow term, unless no force at all: adding 0.0 + 0.0 changes no reading
@@ -833,10 +838,9 @@ class World:
                     x = 1.0
                 row[axis] += f + math.copysign(bow4 * x * (1.0 - x), f)
             fx, fy, fz = row
-            if -rng_n <= fx <= rng_n and -rng_n <= fy <= rng_n and -rng_n <= fz <= rng_n:
-                out.append((fx, fy, fz))
-            else:
-                out.append((min(max(fx, -rng_n), rng_n), min(max(fy, -rng_n), rng_n), min(max(fz, -rng_n), rng_n)))
+            if not (-rng_n <= fx <= rng_n and -rng_n <= fy <= rng_n and -rng_n <= fz <= rng_n):
+                fx, fy, fz = min(max(fx, -rng_n), rng_n), min(max(fy, -rng_n), rng_n), min(max(fz, -rng_n), rng_n)
+            out.append((fx - t0, fy - t1, fz - t2))
         return out
 
     # ---- sensors ---------------------------------------------------------------------------

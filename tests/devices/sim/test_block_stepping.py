@@ -1,0 +1,96 @@
+"""World.run_block against the per-tick physics, at the level of the USM's state (decision 0019).
+
+The runner-level equivalence is in tests/test_runner_block.py; here the rotor is driven through
+each of its regimes on purpose (held, moving either way, at the rated speed, breaking away,
+sticking again), with setpoint changes that land inside a block, and its state compared after
+every block with the per-tick path's (Rotor.step, one physics step at a time).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coactbench.devices.sim.hand import Hand
+from coactbench.devices.sim.world import World
+from coactbench.rig import load_rig
+
+TOL_DEG = 1e-9
+
+
+def _world() -> World:
+    world = World(load_rig().config, Hand(), 0)
+    world.set_enabled(True)
+    return world
+
+
+def _setpoints(n_blocks: int) -> list[float]:
+    """Large steps (the rated speed), small ones (stick-slip), holds, slow ramps."""
+    rng = np.random.default_rng(7)
+    out, sp = [], 0.0
+    for b in range(n_blocks):
+        phase = (b // 40) % 4
+        if phase == 0 and b % 8 == 0:
+            sp = 8.0 if sp <= 0.0 else -8.0  # 16 deg at once: the rated speed for some ms
+        elif phase == 1:
+            sp += float(rng.normal(0.0, 0.02))
+        elif phase == 3:
+            sp += 0.05 * (1 if (b // 10) % 2 else -1)
+        out.append(sp)
+    return out
+
+
+def test_the_usm_stepped_a_block_at_a_time_follows_the_step_by_step_recurrence():
+    per_tick, blocks = _world(), _world()
+    seen = {"hold": 0, "move": 0, "limit": 0}
+    v_max = per_tick.rotor.v_max_deg_s
+    for b, sp in enumerate(_setpoints(320)):
+        for m in range(10):
+            k = b * 10 + m
+            per_tick.advance_to(k / 1000.0)
+            if m == 0:
+                per_tick.set_setpoint(sp)
+            rotor = per_tick.rotor
+            seen["hold" if rotor.stuck else "limit" if abs(rotor.speed_deg_s) == v_max else "move"] += 1
+        blocks.run_block(b * 10, 10, 1000.0, sp)
+        a, z = per_tick.rotor, blocks.rotor
+        assert z.rotor_deg == pytest.approx(a.rotor_deg, abs=TOL_DEG), b
+        assert z.y_ref_deg == pytest.approx(a.y_ref_deg, abs=TOL_DEG), b
+        assert z.stuck == a.stuck, b
+        assert blocks.x == pytest.approx(per_tick.x, abs=TOL_DEG)
+        assert blocks.constraint_rad == pytest.approx(per_tick.constraint_rad, abs=TOL_DEG)
+        assert (z.gain, z.rate) == pytest.approx((a.gain, a.rate), abs=1e-15)
+    assert all(n > 30 for n in seen.values()), seen  # every regime was driven through
+
+
+def test_the_readings_of_a_block_are_the_per_tick_reads():
+    """The jittering USM encoder and the force noise: the same draws in the same order."""
+    per_tick, blocks = _world(), _world()
+    for b, sp in enumerate(_setpoints(500)):  # 5000 ticks: the 4096-draw blocks refill inside one
+        rows = []
+        for m in range(10):
+            per_tick.advance_to((b * 10 + m) / 1000.0)
+            if m == 0:
+                per_tick.set_setpoint(sp)
+            usm, _, link, force = per_tick.usm_deg(), per_tick.link_deg(), per_tick.link_deg(), per_tick.force_n()
+            rows.append((usm, link, force, per_tick.truth()))
+        r = blocks.run_block(b * 10, 10, 1000.0, sp)
+        assert r.usm_deg == [row[0] for row in rows], b
+        assert r.link_deg == [row[1] for row in rows], b
+        assert r.force_n == [row[2] for row in rows], b
+        np.testing.assert_allclose(r.truth, [row[3] for row in rows], rtol=0, atol=TOL_DEG)
+
+
+def test_keep_takes_a_block_back_to_its_first_ticks():
+    reference, blocks = _world(), _world()
+    for b, sp in enumerate(_setpoints(30)):
+        reference.run_block(b * 10, 10, 1000.0, sp)
+        blocks.run_block(b * 10, 10, 1000.0, sp)
+    reference.run_block(300, 4, 1000.0, 3.0)
+    blocks.run_block(300, 10, 1000.0, 3.0)
+    blocks.keep(4)
+    assert blocks.steps == reference.steps
+    assert blocks.rotor.rotor_deg == reference.rotor.rotor_deg
+    assert blocks.x == reference.x and list(blocks.pending) == list(reference.pending)
+    assert (blocks._noise_i, blocks._jitter_i) == (reference._noise_i, reference._jitter_i)
+    assert blocks.force_n() == reference.force_n() and blocks.usm_deg() == reference.usm_deg()
