@@ -610,10 +610,13 @@ def values_from_json(text: str) -> dict[str, float]:
 
 def timing_stats(tick_late_s: np.ndarray) -> dict[str, float]:
     """Tick lateness p50, p99 and max, in ms."""
-    ms = np.asarray(tick_late_s, dtype=float) * 1000.0
+    ms = np.asarray(tick_late_s, dtype=float) * 1000.0  # a new array: the caller's is never reordered
     if ms.size == 0:
         return {"p50_ms": 0.0, "p99_ms": 0.0, "max_ms": 0.0}
-    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+    top = float(ms.max())
+    # both percentiles from one partition in place: no further copy of an hour's 29 MB
+    p50, p99 = np.percentile(ms, [50, 99], overwrite_input=True)
+    return {"p50_ms": float(p50), "p99_ms": float(p99), "max_ms": top}
 
 
 # ---- format 1: codes and values from the messages ---------------------------------------------

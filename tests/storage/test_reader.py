@@ -489,3 +489,17 @@ def test_a_killed_files_columns_stop_at_its_committed_rows(tmp_path):
 def test_asking_for_a_channel_that_does_not_exist_is_the_callers_mistake(example_run):
     with pytest.raises(ValueError, match="not sample channels: speed"):
         read_run(example_run("step"), channels=("t", "speed"))
+
+
+def test_timing_stats_take_both_percentiles_from_one_partition_and_leave_the_input_alone():
+    from coactbench.storage import timing_stats
+
+    late_s = np.random.default_rng(3).exponential(1e-4, 10_001)
+    kept = late_s.copy()
+    ms = late_s * 1000.0
+    assert timing_stats(late_s) == {
+        "p50_ms": float(np.percentile(ms, 50)),
+        "p99_ms": float(np.percentile(ms, 99)),
+        "max_ms": float(ms.max()),
+    }
+    assert np.array_equal(late_s, kept)
