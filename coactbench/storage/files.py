@@ -53,7 +53,7 @@ def estimated_run_bytes(n_rows: int, n_truth: int, chunk_rows: int = 4096) -> in
     """An upper bound of a run file's size while it is written: every channel's chunks filled, plus 1 MB for the rest.
 
     The SWMR file is uncompressed; the final form the close writes in its place is compressed
-    (decision 0020), about half of this for a simulated run with its truth.
+    (decision 0020): about half its channels' bytes for a simulated run with its truth.
     """
     chunks = -(-max(n_rows, 1) // chunk_rows) * chunk_rows
     row = sum(np.dtype(dtype).itemsize * int(np.prod(shape)) for _, dtype, shape, _ in CHANNELS) + 8 * n_truth
