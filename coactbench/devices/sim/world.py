@@ -15,9 +15,12 @@
 Speed: between sample ticks most of the time nothing is discontinuous (no contact within
 reach, the link sliding one way, the delayed setpoint constant). Then the whole tick is one
 exact step of the linear dynamics (matrix exponentials computed once), which is the limit
-of infinitely fine stepping. Otherwise the tick is stepped at physics_hz. Everything is in SI
-(rad, rad/s, N*m) except the plant, which works in degrees as the driver does. The hot loop
-uses plain floats: numpy scalars would cost more than the physics.
+of infinitely fine stepping (with the nonlinear rotor enabled, the link takes that step beside
+the rotor's own fine steps). Otherwise the tick is stepped at physics_hz. run_block takes a
+command period at once (decision 0019): the USM's steps with numpy (Rotor.follow), the link
+tick by tick beside them, the readings over the block, all as the per-tick path computes
+them. Everything is in SI (rad, rad/s, N*m) except the plant, which works in degrees as the
+driver does. The hot loop uses plain floats: numpy scalars would cost more than the physics.
 """
 
 from __future__ import annotations
