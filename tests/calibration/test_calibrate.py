@@ -168,11 +168,11 @@ def _calibrate(*args: str, cwd: Path) -> subprocess.Popen:
 
 def test_a_campaign_interrupted_in_its_third_run_resumes_to_the_same_calibration(tmp_path):
     free = tmp_path / "free-long.yaml"
-    # long enough in simulated time that Ctrl-C lands while it runs, whatever the machine's speed
+    # long enough in simulated time that Ctrl-C lands while it runs (4 s at 50x real time, 1 s at 200x)
     free.write_text(
         (REPO / "protocols" / "free.yaml")
         .read_text(encoding="utf-8")
-        .replace("duration_s: 30", "duration_s: 600")
+        .replace("duration_s: 30", "duration_s: 200")
         .replace("name: free-motion", "name: free-long")
     )
     campaign = tmp_path / "c.yaml"
