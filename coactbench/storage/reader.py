@@ -125,8 +125,9 @@ class Column:
     def __getitem__(self, key: slice | int) -> Any:
         if isinstance(key, slice):
             start, stop, step = key.indices(self.n)
-            data = self._read(start, max(stop, start))
-            return data if step == 1 else data[::step]
+            if step != 1:  # no caller strides; read whole rather than get the edges of a stride wrong
+                return self._read(0, self.n)[key]
+            return self._read(start, max(stop, start))
         index = int(key) + (self.n if int(key) < 0 else 0)
         if not 0 <= index < self.n:
             raise IndexError(f"row {key} of {self.n}")

@@ -441,7 +441,9 @@ def test_a_run_read_by_blocks_hashes_checks_and_reads_as_the_whole_read(example_
         column = lazy.column(name)
         want = whole.column(name)
         assert len(column) == whole.n
-        assert np.array_equal(column[10:5000], want[10:5000]) and column[-1] == want[-1]
+        for rows in (slice(10, 5000), slice(-9, None), slice(50, 20), slice(None, None, -7), slice(3, 900, 4)):
+            assert np.array_equal(column[rows], want[rows]), rows
+        assert column[-1] == want[-1] and column[0] == want[0]
         assert np.array_equal(np.asarray(column), want)
     assert set(lazy.samples) == {"t"}  # columns read rows, never keep them
     assert np.array_equal(lazy.samples["force"], whole.samples["force"])  # read whole on first use, then kept
