@@ -20,6 +20,9 @@ from coactbench.cli import main
 from coactbench.rig import load_rig
 from tests.report._chromium import find_chromium, inspect_page
 
+# on one xdist worker: the shipped campaign (15 runs) is run once, not once per worker (decision 0018)
+pytestmark = pytest.mark.xdist_group("shipped_campaign")
+
 REPO = Path(__file__).resolve().parents[2]
 TRUE_DC_GAIN = 41386.0 / 43170.0  # the simulated USM's nominal plant (sim.plant)
 

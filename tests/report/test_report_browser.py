@@ -6,10 +6,14 @@ import pytest
 
 from ._chromium import find_chromium, inspect_page
 
-pytestmark = pytest.mark.skipif(
-    find_chromium() is None,
-    reason="Chromium is not installed (apt-get install chromium; .ci/run installs it): the browser checks cannot run",
-)
+pytestmark = [
+    pytest.mark.skipif(
+        find_chromium() is None,
+        reason="Chromium is not installed (apt-get install chromium; .ci/run installs it): the browser checks cannot run",
+    ),
+    # on one xdist worker: the report its fixtures build is made once, not once per worker (decision 0018)
+    pytest.mark.xdist_group("report_browser"),
+]
 
 # figures per kind the report must draw (Fig. 3-9; the mls run adds its residual tests, decision 0011)
 FIGURES = {"run1": 2, "run2": 4, "run3": 2, "run4": 2, "run5": 2}
