@@ -94,10 +94,15 @@ def test_a_run_that_would_not_fit_is_refused_before_anything_moves(tmp_path):
 def test_the_size_estimate_bounds_a_real_run_file(example_run):
     from coactbench.storage import estimated_run_bytes
 
+    import h5py
+
     run = read_run(example_run("wall"))
-    size = run.path.stat().st_size
     estimate = estimated_run_bytes(run.n, len(run.truth))
-    assert size <= estimate <= 2 * size + 1_000_000
+    # it bounds the file written during the run, whose channels are stored raw; the final form is
+    # compressed (decision 0020), so it is smaller still
+    with h5py.File(run.path, "r") as f:
+        raw = sum(ds.size * ds.dtype.itemsize for g in ("samples", "truth") for ds in f[g].values())
+    assert run.path.stat().st_size < raw <= estimate <= 2 * raw + 1_000_000
 
 
 def test_unknown_device_is_bad_input(tmp_path, capsys):
