@@ -223,25 +223,52 @@ def _friction_regression(
 ) -> _FrictionFit:
     """F = f_c·sign(v) + b·v + m·a by least squares on the `use` samples, with 95 % intervals."""
     n_use = int(np.count_nonzero(use))
-    n_coefficients = 3
-    if not (n_use >= 10 * window and n_use > n_coefficients):
-        warnings.append(
-            f"only {n_use} samples move faster than {min_speed_m_per_s * 1e3:.1f} mm/s away from reversals: "
-            f"no friction regression"
-        )
+    if not _enough_to_regress(n_use, window, min_speed_m_per_s, warnings):
         return _FrictionFit()
     regressors = np.column_stack((np.sign(v[use]), v[use], a[use]))
     target = force_fit[use]
     theta, *_ = np.linalg.lstsq(regressors, target, rcond=None)
     residual = target - regressors @ theta
     spread = float(np.sum((target - target.mean()) ** 2))
-    r2 = 1.0 - float(residual @ residual) / spread if spread > 0 else None
-    n_effective = max(n_use / window, n_coefficients + 1.0)
-    sigma2 = float(residual @ residual) / max(n_use - n_coefficients, 1)
-    cov = sigma2 * np.linalg.pinv(regressors.T @ regressors) * (n_use / n_effective)
+    accel = a[use]
+    rss = float(residual @ residual)
+    xtx = regressors.T @ regressors
+    return _friction_fit(theta, rss, spread, xtx, n_use, window, float(np.ptp(accel)), float(np.std(accel)), warnings)
+
+
+_N_COEFFICIENTS = 3  # f_c, b, m
+
+
+def _enough_to_regress(n_use: int, window: int, min_speed_m_per_s: float, warnings: list[str]) -> bool:
+    if n_use >= 10 * window and n_use > _N_COEFFICIENTS:
+        return True
+    warnings.append(
+        f"only {n_use} samples move faster than {min_speed_m_per_s * 1e3:.1f} mm/s away from reversals: "
+        f"no friction regression"
+    )
+    return False
+
+
+def _friction_fit(
+    theta: np.ndarray,
+    rss: float,
+    spread: float,
+    xtx: np.ndarray,
+    n_use: int,
+    window: int,
+    accel_range: float,
+    accel_std: float,
+    warnings: list[str],
+) -> _FrictionFit:
+    """The fit from the least-squares solution θ, its residual sum of squares, the target's spread about its
+    mean and XᵀX: R², the 95 % intervals (the samples of one smoothing window count as one), the warnings."""
+    r2 = 1.0 - rss / spread if spread > 0 else None
+    n_effective = max(n_use / window, _N_COEFFICIENTS + 1.0)
+    sigma2 = rss / max(n_use - _N_COEFFICIENTS, 1)
+    cov = sigma2 * np.linalg.pinv(xtx) * (n_use / n_effective)
     from scipy import stats  # only here: scipy.stats is slow to import
 
-    t95 = float(stats.t.ppf(0.975, n_effective - n_coefficients))
+    t95 = float(stats.t.ppf(0.975, n_effective - _N_COEFFICIENTS))
     ci95 = {}
     names = ("coulomb_friction_n", "viscous_damping_n_s_per_m", "apparent_mass_kg")
     for name, value, var in zip(names, theta, np.diag(cov)):
@@ -252,7 +279,7 @@ def _friction_regression(
         warnings.append(
             f"the Coulomb term came out negative ({fc:.3f} N): the force sign or the angle sign is probably reversed"
         )
-    if np.ptp(a[use]) == 0 or float(np.std(a[use])) * abs(m) < 0.1 * math.sqrt(sigma2):
+    if accel_range == 0 or accel_std * abs(m) < 0.1 * math.sqrt(sigma2):
         warnings.append("the motion hardly accelerates: the apparent mass is poorly determined")
     return _FrictionFit(fc, b, m, r2, ci95)
 
@@ -533,37 +560,12 @@ def _friction_from_r(
     XᵀX = RᵀR, without X itself.
     """
     n_use = target.n
-    n_coefficients = 3
-    if not (n_use >= 10 * window and n_use > n_coefficients):
-        warnings.append(
-            f"only {n_use} samples move faster than {min_speed_m_per_s * 1e3:.1f} mm/s away from reversals: "
-            f"no friction regression"
-        )
+    if not _enough_to_regress(n_use, window, min_speed_m_per_s, warnings):
         return _FrictionFit()
     r_x, r_y = r_factor[:, :3], r_factor[:, 3]
     theta, *_ = np.linalg.lstsq(r_x, r_y, rcond=None)
     rss = float(np.sum((r_factor @ np.concatenate((-theta, [1.0]))) ** 2))
-    spread = target.m2
-    r2 = 1.0 - rss / spread if spread > 0 else None
-    n_effective = max(n_use / window, n_coefficients + 1.0)
-    sigma2 = rss / max(n_use - n_coefficients, 1)
-    cov = sigma2 * np.linalg.pinv(r_x.T @ r_x) * (n_use / n_effective)
-    from scipy import stats  # only here: scipy.stats is slow to import
-
-    t95 = float(stats.t.ppf(0.975, n_effective - n_coefficients))
-    ci95 = {}
-    names = ("coulomb_friction_n", "viscous_damping_n_s_per_m", "apparent_mass_kg")
-    for name, value, var in zip(names, theta, np.diag(cov)):
-        half_width = t95 * math.sqrt(max(float(var), 0.0))
-        ci95[name] = (float(value - half_width), float(value + half_width))
-    fc, b, m = (float(x) for x in theta)
-    if fc < 0:
-        warnings.append(
-            f"the Coulomb term came out negative ({fc:.3f} N): the force sign or the angle sign is probably reversed"
-        )
-    if accel.hi - accel.lo == 0 or accel.std * abs(m) < 0.1 * math.sqrt(sigma2):
-        warnings.append("the motion hardly accelerates: the apparent mass is poorly determined")
-    return _FrictionFit(fc, b, m, r2, ci95)
+    return _friction_fit(theta, rss, target.m2, r_x.T @ r_x, n_use, window, accel.hi - accel.lo, accel.std, warnings)
 
 
 def tip_kinematics_at(
