@@ -92,9 +92,9 @@ def test_a_run_that_would_not_fit_is_refused_before_anything_moves(tmp_path):
 
 
 def test_the_size_estimate_bounds_a_real_run_file(example_run):
-    from coactbench.storage import estimated_run_bytes
-
     import h5py
+
+    from coactbench.storage import estimated_run_bytes
 
     run = read_run(example_run("wall"))
     estimate = estimated_run_bytes(run.n, len(run.truth))
