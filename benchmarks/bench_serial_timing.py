@@ -1,9 +1,12 @@
 """Tick lateness of `run --device serial` over the emulator's ptys, at 100 Hz and 1000 Hz.
 
 The emulator runs as its own process (`coactbench sim serve`), as a board would; the run
-happens in this process through open_serial_rig and the runner. Prints, per sample rate and
-per wait (the clock's sleep then spin, beside the plain sleep it replaced: `SPIN_S = 0`), the
-tick lateness p50 / p99 / max, the run's wall time and the link statistics.
+happens in this process through open_serial_rig and the runner. Prints, per sample rate,
+three loops measured in the same run: the plain sleep with the flush at once (the loop
+before issue 14), the clock's sleep then spin with the flush at once (`SPIN_S`, commit
+ad783a0), and the sleep then spin with the flush in slices in the loop's slack (the runner
+as it is: RunWriter(sliced=True), decision 0021); for each, the tick lateness p50 / p99 /
+max, the ticks more than 1 ms late, the run's wall time and the link statistics.
 Nothing is asserted: the figures depend on the machine and on what else runs on it.
 
     python benchmarks/bench_serial_timing.py [--seconds 3] [--rates 100,1000]
@@ -41,12 +44,26 @@ def main() -> None:
     parser.add_argument("--rates", default="100,1000", help="sample rates to measure, comma-separated (Hz)")
     args = parser.parse_args()
 
+    from coactbench import runner
     from coactbench.devices import clock
     from coactbench.devices.serial import open_serial_rig
     from coactbench.protocol import protocol_from_text
     from coactbench.rig import load_rig
     from coactbench.runner import run_protocol
-    from coactbench.storage import read_run
+    from coactbench.storage import RunWriter, read_run
+
+    class FlushAtOnce(RunWriter):
+        """The recorder as it was: a due flush written at once, inside the tick that made it due."""
+
+        def __init__(self, *args, **kwargs):
+            kwargs["sliced"] = False
+            super().__init__(*args, **kwargs)
+
+    loops = (
+        ("sleep, flush", 0.0, FlushAtOnce),
+        ("spin, flush", clock.SPIN_S, FlushAtOnce),
+        ("spin, sliced", clock.SPIN_S, RunWriter),
+    )
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -69,19 +86,18 @@ def main() -> None:
                 f"{args.seconds:g} s step runs, commands at 100 Hz"
             )
             print(
-                f"{'wait':>11}  {'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'wall s':>7}  status    link usm / force_sensor"
+                f"{'loop':>12}  {'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'>1 ms':>6}  {'wall s':>7}  "
+                "status    link usm / force_sensor"
             )
-            spin = clock.SPIN_S
-            for hz, (wait, spin_s) in itertools.product(
-                (float(r) for r in args.rates.split(",")), (("sleep", 0.0), ("sleep+spin", spin))
-            ):
+            for hz, (wait, spin_s, writer) in itertools.product((float(r) for r in args.rates.split(",")), loops):
                 clock.SPIN_S = spin_s
+                runner.RunWriter = writer
                 hold_s = max(round((args.seconds - 0.2) / 6, 2), 0.05)  # whole command periods
                 loaded = protocol_from_text(
                     STEP.format(hz=f"{hz:g}", hold_s=f"{hold_s:.3f}"), rig.config, f"<bench {hz:g} Hz>"
                 )
                 devices = open_serial_rig(rig)
-                path = tmp / f"bench-{hz:g}-{wait}.h5"
+                path = tmp / f"bench-{hz:g}-{wait.replace(', ', '-')}.h5"
                 t0 = time.perf_counter()
                 result = run_protocol(loaded, rig, devices, path, seed=0)
                 wall = time.perf_counter() - t0
@@ -91,8 +107,8 @@ def main() -> None:
                 usm = "/".join(str(stats[f"link_usm_{k}"]) for k in ("sent", "lost", "corrupted"))
                 force = "/".join(str(stats[f"link_force_sensor_{k}"]) for k in ("lost", "corrupted", "gaps"))
                 print(
-                    f"{wait:>11}  {hz:9g}  {np.percentile(late_ms, 50):7.3f}  {np.percentile(late_ms, 99):7.3f}  {late_ms.max():7.3f}  "
-                    f"{wall:7.2f}  {result.status:8}  sent/lost/corrupted {usm}; lost/corrupted/gaps {force}"
+                    f"{wait:>12}  {hz:9g}  {np.percentile(late_ms, 50):7.3f}  {np.percentile(late_ms, 99):7.3f}  {late_ms.max():7.3f}  "
+                    f"{int(np.sum(late_ms > 1)):6d}  {wall:7.2f}  {result.status:8}  sent/lost/corrupted {usm}; lost/corrupted/gaps {force}"
                 )
         finally:
             serve.send_signal(signal.SIGINT)

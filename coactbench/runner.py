@@ -19,6 +19,7 @@ from pathlib import Path
 from .analysis.contact import BEGIN, END, ContactDetector
 from .controller import Controller
 from .devices.base import BlockSource, RigDevices, UsmFeedback, ZeroReading
+from .devices.clock import WallClock
 from .errors import DeviceError, InputError, Interrupted, RecorderFault
 from .interrupts import StopRequests
 from .kinds.base import SAFETY_KEYS, CommonProtocol
@@ -30,6 +31,11 @@ from .tare import tare_problem, tare_values
 # a slip that resumes within this long is the same slip: the USM's stick-slip under a steady push
 # sets and clears the board's flag many times a second, and one event per edge buries the log
 SLIP_QUIET_S = 0.1
+# On a loop that keeps real time the recorder's flush is written a slice at a time in the slack
+# before the next tick (RunWriter(sliced=True), decision 0021): a slice takes about 0.1 ms, and one
+# is started only while this much is left before the tick's deadline (the clock's spin, 0.3 ms,
+# and the slice itself)
+FLUSH_SLICE_MARGIN_S = 0.0005
 
 
 @dataclass
@@ -222,6 +228,10 @@ def open_run_writer(
                     or None
                 ),
                 truth_names=truth_names,
+                stamps=devices.stamps is not None,
+                # a loop on the wall clock (the serial rig, --realtime) flushes in its slack; the
+                # virtual clock waits for the loop, so a flush at once costs it nothing but time
+                sliced=isinstance(devices.clock, WallClock),
             )
         except OSError as exc:
             raise InputError(f"{path}: cannot create the run file ({os_error_reason(exc)}); nothing was run") from None
@@ -406,7 +416,10 @@ class _RunLoop:
         wait_until, poll, set_point, update = d.clock.wait_until, d.usm.poll, d.usm.set_point, self.controller.update
         read_link, read_force, judge = d.link_encoder.read_deg, d.force_sensor.read_n, self._judge
         truth_sample = d.truth.truth_sample if d.truth is not None else (lambda: None)
+        stamps = d.stamps.stamps if d.stamps is not None else (lambda: None)
+        writer, now_s = self.writer, d.clock.now_s
         sample_hz, spc = p.sample_hz, p.samples_per_command
+        margin_s = FLUSH_SLICE_MARGIN_S
         for k in range(self.schedule.n_ticks):
             if stops.reason is not None:
                 raise _StopRequested(stops.reason)
@@ -421,7 +434,11 @@ class _RunLoop:
                 fb = poll()
             link = read_link()
             force = read_force()
-            judge(t, setpoint, mode, fb, link, force, late, truth_sample(), command_tick)
+            judge(t, setpoint, mode, fb, link, force, late, truth_sample(), command_tick, stamps())
+            if writer.flushing:  # the flush under way, a slice at a time while the next tick is far enough
+                next_s = (k + 1) / sample_hz - margin_s
+                while now_s() < next_s and writer.flush_step():
+                    pass
 
     def _judge(
         self,
@@ -434,10 +451,11 @@ class _RunLoop:
         late: float,
         truth: tuple[float, ...] | None,
         command_tick: bool,
+        stamps: tuple[float, int] | None = None,
     ) -> None:
         """One tick's readings: record the row, then the slip, the contact, the supervisor, the progress."""
         self.last_constraint = fb.usm_deg
-        self.writer.append(t, setpoint, fb.usm_deg, link, force, mode, late, truth)
+        self.writer.append(t, setpoint, fb.usm_deg, link, force, mode, late, truth, stamps)
         if fb.slip:
             self._slipping(t, link, fb.usm_deg, force[self.axis], not self._slip_flag)
         elif self.slip is not None and t - self.slip.last_s >= SLIP_QUIET_S:

@@ -50,6 +50,7 @@ from ..lti import simulate as simulate_tf
 
 __all__ = [
     "HIGH_CORRELATION",
+    "DeviceClockRecord",
     "FrequencyResponse",
     "TfEstimate",
     "cutoff_hz",
@@ -59,6 +60,7 @@ __all__ = [
     "foh_discretise",
     "frequency_response",
     "natural_frequency_and_damping",
+    "on_device_clock",
     "parameter_covariance",
     "simulate_tf",
     "zoh_delay_discretise",
@@ -73,6 +75,85 @@ _SEARCH_SAMPLES = 10_000
 _REFINED_MINIMA = 3
 _GRID_STEP_MAX_S = 1e-3
 _GRID_POINTS_MAX = 101
+
+
+# ----------------------------------------------------------------------------- the device's clock
+
+# a reading the device timed within this of a grid point is taken as at it (the board's clock counts
+# whole microseconds; the grid is computed in floating point)
+_ON_GRID_TOL_S = 2e-6
+
+
+@dataclass(frozen=True)
+class DeviceClockRecord:
+    """A record moved from its nominal ticks onto the device's own clock (`on_device_clock`)."""
+
+    u: np.ndarray  # the command in effect at each grid time (deg)
+    y: np.ndarray  # the output at each grid time, interpolated between the device's readings (deg)
+    rate: float  # device seconds per run second, from the schedule's envelope
+    offset_s: float  # the device's time at the record's first tick (the envelope's)
+    lag_p50_s: float  # how long after its tick (on the envelope) a reading was taken: median
+    lag_p99_s: float  # and 99th percentile
+    repeated: int  # readings the device timed at the same instant as the one before
+
+
+def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample_period_s: float) -> DeviceClockRecord:
+    """u and y on a uniform grid of the device's clock, so that read-time jitter does not bias a fit.
+
+    Over a serial link each tick's request reaches the board some time after its tick, and
+    that time varies (the host's wake-up, the link, the board's own cycle). The board says
+    when it read its encoders (`device_t_s`, one per sample), and a setpoint sent with a
+    reading took effect then. So the output is known at the device's times, and the command
+    switched at them; on the nominal ticks both are misplaced by the jitter, which shortened
+    the MLS delay over serial by 0.1-0.8 ms (decision 0021).
+
+    The device's clock is mapped to the schedule by its envelope: readings are never taken
+    before their ticks, so the earliest device time less the tick's nominal time, near the
+    start and near the end, gives the offset and the rate (device seconds per run second).
+    The grid is that envelope at every tick: grid[k] = offset + k * sample_period_s * rate.
+    u on the grid is the command of the last reading at or before the grid time (a held
+    command, as the device applied it); y is interpolated linearly between the readings.
+    A reading timed at the same instant as the one before (the same board cycle) is dropped
+    but for the last, whose command is the one in effect. A device time that goes back, or
+    is not a number, is a ValueError.
+    """
+    d = np.asarray(device_t_s, dtype=float)
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = d.size
+    if u.size != n or y.size != n:
+        raise ValueError("the device's times, the command and the output differ in length")
+    if n < 20:
+        raise ValueError(f"{n} samples are too few to map the device's clock")
+    if not np.all(np.isfinite(d)):
+        raise ValueError(f"the device's clock is missing at {int(n - np.count_nonzero(np.isfinite(d)))} samples")
+    step = np.diff(d)
+    if np.any(step < 0):
+        raise ValueError(f"the device's clock goes back at sample {int(np.argmax(step < 0)) + 1}")
+    ts = float(sample_period_s)
+    k = np.arange(n, dtype=float)
+    lead = d - k * ts
+    w = max(n // 10, 10)
+    k0 = int(np.argmin(lead[:w]))
+    k1 = n - w + int(np.argmin(lead[n - w :]))
+    rate = 1.0 + (lead[k1] - lead[k0]) / ((k1 - k0) * ts) if k1 > k0 else 1.0
+    offset = float(lead[k0] - (rate - 1.0) * k0 * ts)
+    grid = offset + k * ts * rate
+    lag = d - grid
+    keep = np.append(step > 0, True)  # the last reading of each instant
+    d_kept, u_kept, y_kept = d[keep], u[keep], y[keep]
+    at = np.searchsorted(d_kept, grid + _ON_GRID_TOL_S, side="right") - 1
+    u_grid = u_kept[np.maximum(at, 0)]  # before the first reading: the first command (the record starts at rest)
+    y_grid = np.interp(grid, d_kept, y_kept)
+    return DeviceClockRecord(
+        u=u_grid,
+        y=y_grid,
+        rate=float(rate),
+        offset_s=offset,
+        lag_p50_s=float(np.percentile(lag, 50)),
+        lag_p99_s=float(np.percentile(lag, 99)),
+        repeated=int(n - np.count_nonzero(keep)),
+    )
 
 
 # ----------------------------------------------------------------------------- fit measures

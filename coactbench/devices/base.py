@@ -159,6 +159,19 @@ class BlockSource(Protocol):
     def keep(self, n_ticks: int) -> None: ...
 
 
+@runtime_checkable
+class DeviceStamps(Protocol):
+    """Optional: the devices' own clocks for the readings of the tick just read (the serial rig).
+
+    Recorded per sample as /samples/usm_board_t and /samples/force_frame (layout.STAMP_CHANNELS),
+    so the analysis can place each reading at the time it was taken rather than at its tick.
+    """
+
+    def stamps(self) -> tuple[float, int]:
+        """(the USM board's time of its latest reply in s, the latest force frame's unwrapped package number)."""
+        ...
+
+
 @dataclass
 class LinkStats:
     """Communication health of a serial link, counted by its driver."""
@@ -200,6 +213,9 @@ class RigDevices:
     simulated: dict[str, Any] = field(default_factory=dict)
     # the rig stepped a command period at a time (None: tick by tick, as the serial rig always is)
     blocks: BlockSource | None = None
+    # the devices' own clocks, recorded beside each sample (None: the readings are taken at the tick's
+    # time exactly, as on the simulated rig, and nothing is recorded)
+    stamps: DeviceStamps | None = None
 
     def close(self) -> None:
         for closer in (self.force_sensor.close, self.usm.close):

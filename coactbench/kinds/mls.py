@@ -217,12 +217,29 @@ class Mls(Kind):
         }
 
     def analyze(self, run, model: MlsProtocol, rig) -> Analyzed:
-        from ..analysis.sysid import estimate_tf
+        from ..analysis.sysid import estimate_tf, on_device_clock
 
         s = run.samples
         ts = 1.0 / float(model.sample_hz)
         span = excitation_span(run)
         u, y = s["command"][span], s["constraint"][span]
+        clock_notes, clock_warnings = [], []
+        board_t = _usm_board_times(run)
+        if board_t is not None:
+            # the serial rig: each reading placed where the board took it, each setpoint where the
+            # board applied it, not at the tick's nominal time (decision 0021)
+            try:
+                timed = on_device_clock(board_t[span], u, y, ts)
+            except ValueError as exc:
+                clock_warnings.append(f"the record is analysed at its nominal tick times, not the USM board's: {exc}")
+            else:
+                u, y = timed.u, timed.y
+                clock_notes.append(
+                    f"timed by the USM board's clock (rate {timed.rate:.7f} of the run's): its readings came "
+                    f"{timed.lag_p50_s * 1e3:.2f} ms (median) and {timed.lag_p99_s * 1e3:.2f} ms (p99) after "
+                    f"their ticks; the command and the output are resampled onto the board's times"
+                    + (f" ({timed.repeated} readings repeated a board cycle)" if timed.repeated else "")
+                )
         _check_mls_record(u, y, model.estimation_fraction)
         est = estimate_tf(
             u,
@@ -278,7 +295,9 @@ class Mls(Kind):
         # the output encoder's count, whose rounding the residual bounds allow for (no rig: unrounded data)
         checked = model_validation(u, y, ts, est, model, rig.usm.encoder_resolution_deg if rig is not None else 0.0)
         results.update(checked.results)
-        return Analyzed(results, (*est.warnings, *checked.warnings), (*notes, *checked.notes))
+        return Analyzed(
+            results, (*clock_warnings, *est.warnings, *checked.warnings), (*clock_notes, *notes, *checked.notes)
+        )
 
     def identified_model(self, runs_results):
         """The mean T(s) of the repeats: mean coefficients (den monic), the numerator scaled so that
@@ -386,6 +405,15 @@ def _check_mls_record(u: np.ndarray, y: np.ndarray, estimation_fraction: float) 
             f"the constraint does not move over the validation part ({y[n_est:].size} samples): "
             f"there is no response to check a model against"
         )
+
+
+def _usm_board_times(run) -> np.ndarray | None:
+    """The USM board's time of each sample (/samples/usm_board_t), or None for a run without it
+    (the simulated rig, whose readings are taken at their ticks exactly; an import; an older file)."""
+    try:
+        return np.asarray(run.samples["usm_board_t"], dtype=float)
+    except KeyError:
+        return None
 
 
 def excitation_span(run) -> slice:

@@ -27,6 +27,16 @@ CHANNELS: tuple[tuple[str, str, tuple[int, ...], str], ...] = (
     ("mode", "u1", (), ""),
     ("tick_late", "<f8", (), "s"),
 )
+# Optional channels: the devices' own clocks, recorded by a backend that has them (the serial rig;
+# decision 0021). The simulated rig records none (its readings are taken at the nominal tick time
+# exactly), nor do files written before them; readers treat them as absent there.
+STAMP_CHANNELS: tuple[tuple[str, str, tuple[int, ...], str], ...] = (
+    # the USM board's clock when it read its encoders for this tick's reply (S <seq> <t_us>, unwrapped)
+    ("usm_board_t", "<f8", (), "s"),
+    # the package number of the force frame this tick took, unwrapped: counts frames since the stream began
+    ("force_frame", "<i8", (), "frames"),
+)
+STAMP_NAMES = tuple(name for name, *_ in STAMP_CHANNELS)
 # what samples_sha256 covers, in this order; tick_late depends on the machine, so it is left out
 HASHED = ("t", "command", "constraint", "link", "force", "mode")
 MODE_FREE, MODE_CONSTRAINED, MODE_EXCITATION = 0, 1, 2
@@ -101,7 +111,7 @@ EVENTS_UNITS = "t: s; values: a JSON object of numbers, each key ending in its u
 
 def channel_unit(name: str) -> str:
     """A channel's unit from the channel table, also for one axis of a vector channel ('force_x' -> 'N')."""
-    units = {channel: unit for channel, _, _, unit in CHANNELS}
+    units = {channel: unit for channel, _, _, unit in CHANNELS + STAMP_CHANNELS}
     if name in units:
         return units[name]
     base, _, _axis = name.rpartition("_")

@@ -47,6 +47,7 @@ from .layout import (
     FORMAT_VERSION,
     HASHED,
     RECORDER,
+    STAMP_CHANNELS,
     STATE_BYTES,
     STATE_SLOTS,
     STATUSES,
@@ -403,7 +404,7 @@ def read_run(path: Path | str, *, with_truth: bool = True, channels: Iterable[st
     """
     path = Path(path)
     wanted = None if channels is None else tuple(channels)
-    unknown = sorted(set(wanted or ()) - {c for c, *_ in CHANNELS})
+    unknown = sorted(set(wanted or ()) - {c for c, *_ in CHANNELS + STAMP_CHANNELS})
     if unknown:  # a caller's mistake, not the file's
         raise ValueError(f"not sample channels: {', '.join(unknown)}")
     with open_run_file(path) as f:
@@ -494,7 +495,9 @@ def _read_body(
     if record is not None:
         attrs.update(record.attrs)
     samples, units, lengths = {}, {}, {}
-    for name, dtype, shape, unit in CHANNELS:
+    # the stamp channels are optional: a file from the simulated rig, or written before them, has none
+    present = CHANNELS + tuple(c for c in STAMP_CHANNELS if c[0] in g)
+    for name, dtype, shape, unit in present:
         ds = _checked(g, path, "/samples", name, dtype, shape)  # every channel checked, read or not
         lengths[name] = ds.shape[0]
         if channels is None or name in channels:
@@ -519,7 +522,7 @@ def _read_body(
                     raise InputError(f"{path}: damaged run file: HDF5 cannot read it ({_hdf5_reason(exc)})") from None
 
         scan_later = later
-        layout = {name: (dtype, shape) for name, dtype, shape, _ in CHANNELS}
+        layout = {name: (dtype, shape) for name, dtype, shape, _ in present}
 
         def load(name: str) -> np.ndarray:
             if name not in layout:

@@ -27,6 +27,17 @@ A write that fails (a full disk, a file-size limit, a vanished medium) raises Re
 with the operating system's reason; the writer then refuses further writes, the final state
 still goes to the durable record (in place: it needs no new disk space), and the HDF5 handles
 are parked, never closed.
+
+On a loop that keeps real time (`sliced=True`: the serial rig, `--realtime`) a flush is not
+done at once when it falls due: the rows are taken as a batch and written in slices of about
+0.1 ms (the columns, the reservation, one channel, the events, HDF5's flush and the durable
+record), one at a time when the loop calls `flush_step` in the slack before its next tick
+(decision 0021). A writer thread would not help: h5py holds the GIL through its writes
+(measured: the loop's thread kept from it up to 7.8 ms while another thread flushed). The
+order of the writes, the reservation before them and the committed count after them are the
+sync flush's; a batch left waiting SLICE_LAG_S (a loop without slack) is finished at once,
+so a kill still loses nothing older than flush_s + SLICE_LAG_S. A slice that fails raises
+RecorderError from `flush_step`, as the sync flush raises it from `append`.
 """
 
 from __future__ import annotations
@@ -42,7 +53,8 @@ import shutil
 import socket
 import time
 import uuid
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +80,7 @@ from .layout import (
     NX_DATA_LINK,
     NX_ENTRY,
     RECORDER,
+    STAMP_CHANNELS,
     STATE_BYTES,
     STATE_SLOTS,
     STATUSES,
@@ -104,6 +117,18 @@ RAW_IN_FINAL = frozenset({"samples/force"})  # paths in the file
 COPY_ROWS = 1 << 16
 # a filtered chunk's index entry holds its size and filter mask besides its address: at most this much more
 _CHUNK_INDEX_ENTRY_BYTES = 32
+# a sliced flush (sliced=True) still waiting this long after its batch was taken is finished at once:
+# a loop with no slack to give it still commits its rows within flush_s + SLICE_LAG_S
+SLICE_LAG_S = 0.1
+
+
+@dataclass
+class _Batch:
+    """The rows and events one flush writes: taken from the buffers when the flush falls due."""
+
+    rows: list[tuple]
+    truth_rows: list[tuple[float, ...]]
+    n_events: int  # the events after the committed ones that this flush writes
 
 
 def _reached(step: str) -> None:
@@ -185,13 +210,22 @@ class RunWriter:
         truth_names: dict[str, str] | None = None,
         chunk_rows: int = 4096,
         flush_s: float = 0.5,
+        stamps: bool = False,
+        sliced: bool = False,
     ):
+        """stamps: also record the devices' clocks (layout.STAMP_CHANNELS; each row then carries them).
+        sliced: a due flush is written in slices by flush_step, in the loop's slack (see the module)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if self.path.exists():
             raise InputError(f"{self.path}: the run file already exists; run files are never overwritten")
         self.chunk = chunk_rows
         self.flush_s = flush_s
+        self.stamps = bool(stamps)
+        self.sliced = bool(sliced)
+        self.channels = CHANNELS + (STAMP_CHANNELS if self.stamps else ())
+        self._flushing: Iterator[None] | None = None  # the sliced flush under way
+        self._batch_at = 0.0  # when its batch was taken (time.monotonic)
         self.datasets: dict[str, h5py.Dataset] = {}
         # rows wait as tuples: appending a tuple costs far less than writing numpy scalars
         self.rows: list[tuple] = []
@@ -250,7 +284,7 @@ class RunWriter:
         )
         add_nexus_entry(f)
         chunk_rows = self.chunk
-        for name, dtype, shape, unit in CHANNELS:
+        for name, dtype, shape, unit in self.channels:
             ds = samples.create_dataset(
                 name, shape=(0, *shape), maxshape=(None, *shape), chunks=(chunk_rows, *shape), dtype=dtype
             )
@@ -290,12 +324,62 @@ class RunWriter:
         mode: int,
         tick_late: float,
         truth: tuple[float, ...] | None = None,
+        stamps: tuple[float, int] | None = None,
     ) -> None:
-        self.rows.append((t, command, constraint, link, force[0], force[1], force[2], mode, tick_late))
+        """One sample row; `stamps` (usm_board_t, force_frame) on a writer made with stamps=True."""
+        if self.stamps:
+            st = stamps if stamps is not None else (math.nan, -1)
+            self.rows.append((t, command, constraint, link, force[0], force[1], force[2], mode, tick_late, *st))
+        else:
+            self.rows.append((t, command, constraint, link, force[0], force[1], force[2], mode, tick_late))
         if truth is not None and self.truth_names:
             self.truth_rows.append(truth)
-        if len(self.rows) >= self.chunk or time.monotonic() - self._last_flush >= self.flush_s:
-            self.flush()
+        now = time.monotonic()
+        if self._flushing is not None and now - self._batch_at >= SLICE_LAG_S:
+            self._finish_slices()  # the loop gave it no slack: the rest of it now
+        if len(self.rows) >= self.chunk or now - self._last_flush >= self.flush_s:
+            if self.sliced:
+                self._start_slices(now)
+            else:
+                self.flush()
+
+    @property
+    def flushing(self) -> bool:
+        """A sliced flush is under way: flush_step has work to do."""
+        return self._flushing is not None
+
+    def flush_step(self) -> bool:
+        """Write the next slice of the flush under way (about 0.1 ms); whether more is left.
+
+        A failed slice raises RecorderError, as a failed flush does, and the writer refuses
+        every later write.
+        """
+        steps = self._flushing
+        if steps is None:
+            return False
+        try:
+            next(steps)
+        except StopIteration:
+            self._flushing = None
+            return False
+        except (OSError, RuntimeError) as exc:
+            self._flushing = None
+            self._failed(exc)
+        return True
+
+    def _start_slices(self, now: float) -> None:
+        """Take the buffered rows and events as a batch for flush_step (the previous one finished first)."""
+        if self.fault:
+            raise RecorderError(self.fault)
+        self._finish_slices()
+        if not self.rows and not self._pending_events:
+            return
+        self._flushing = self._flush_steps(self._take_batch(), None)
+        self._batch_at = self._last_flush = now
+
+    def _finish_slices(self) -> None:
+        while self.flush_step():
+            pass
 
     def append_block(
         self,
@@ -307,7 +391,9 @@ class RunWriter:
         mode: np.ndarray,
         tick_late: np.ndarray | None = None,
     ) -> None:
-        """Append many rows at once (the importer's chunks), written and flushed at once; force is n x 3."""
+        """Append many rows at once (the importer's chunks), written and flushed at once; force is n x 3.
+
+        The stamp channels, on a writer that has them, are recorded as absent (NaN, -1)."""
         self.flush()  # rows appended one by one go first, in order
         n = len(t)
         columns = {
@@ -319,6 +405,9 @@ class RunWriter:
             "mode": np.asarray(mode, dtype="u1"),
             "tick_late": np.zeros(n) if tick_late is None else np.asarray(tick_late, dtype="<f8"),
         }
+        if self.stamps:
+            columns["usm_board_t"] = np.full(n, np.nan)
+            columns["force_frame"] = np.full(n, -1, dtype="<i8")
         if any(len(v) != n for v in columns.values()):
             raise ValueError("append_block: the columns differ in length")
         self._flush_guarded(columns)
@@ -356,25 +445,40 @@ class RunWriter:
     def flush(self) -> None:
         """Write buffered rows and events to the file and make them durable for readers.
 
-        A failed write raises RecorderError with the operating system's reason; the rows stay
-        buffered, uncounted, and every later write is refused with the same reason (after a
-        failed flush HDF5's view of the file cannot be trusted to grow it further).
+        A sliced flush under way is finished first. A failed write raises RecorderError with the
+        operating system's reason; the rows are not counted, and every later write is refused with
+        the same reason (after a failed flush HDF5's view of the file cannot be trusted to grow it
+        further).
         """
+        if self.fault:
+            raise RecorderError(self.fault)
+        self._finish_slices()
         self._flush_guarded(None)
+
+    def _failed(self, exc: BaseException) -> None:
+        """A write failed: refuse every later one, and raise RecorderError with the reason."""
+        self.fault = os_error_reason(exc)
+        self._intact = isinstance(exc, _NoRoom)  # HDF5 wrote nothing of this flush: it can still close
+        raise RecorderError(self.fault) from None
 
     def _flush_guarded(self, block: dict[str, np.ndarray] | None) -> None:
         if self.fault:
             raise RecorderError(self.fault)
+        batch = None if block is not None else self._take_batch()
         try:
-            self._write_buffered(block)
+            for _ in self._flush_steps(batch, block):
+                pass
         except (OSError, RuntimeError) as exc:  # h5py raises either for a failed write
-            self.fault = os_error_reason(exc)
-            self._intact = isinstance(exc, _NoRoom)  # HDF5 wrote nothing of this flush: it can still close
-            raise RecorderError(self.fault) from None
+            self._failed(exc)
 
-    def _buffered_columns(self) -> dict[str, np.ndarray]:
-        table = np.array(self.rows, dtype="<f8")
-        return {
+    def _take_batch(self) -> _Batch:
+        batch = _Batch(self.rows, self.truth_rows, self._pending_events)
+        self.rows, self.truth_rows, self._pending_events = [], [], 0
+        return batch
+
+    def _row_columns(self, rows: list[tuple]) -> dict[str, np.ndarray]:
+        table = np.array(rows, dtype="<f8")
+        columns = {
             "t": table[:, 0],
             "command": table[:, 1],
             "constraint": table[:, 2],
@@ -383,35 +487,53 @@ class RunWriter:
             "mode": table[:, 7].astype("u1"),
             "tick_late": table[:, 8],
         }
+        if self.stamps:
+            columns["usm_board_t"] = table[:, 9]
+            columns["force_frame"] = table[:, 10].astype("<i8")  # exact: frame counts stay far below 2^53
+        return columns
 
-    def _write_buffered(self, block: dict[str, np.ndarray] | None = None) -> None:
-        from_rows = block is None and bool(self.rows)
-        columns = self._buffered_columns() if from_rows else block
+    def _flush_steps(self, batch: _Batch | None, block: dict[str, np.ndarray] | None) -> Iterator[None]:
+        """One flush, yielding between its slices: the columns, the reservation, each channel, the
+        events, then HDF5's flush, the hashes and the committed count (the last slice).
+
+        Rows reach the datasets only after the reservation, and are counted and hashed only after
+        HDF5's flush: a failure at any slice leaves the committed count at the previous flush.
+        """
+        from_rows = batch is not None and bool(batch.rows)
+        columns = block
+        if from_rows:
+            assert batch is not None
+            columns = self._row_columns(batch.rows)
+            yield
+        n_events = batch.n_events if batch is not None else 0
         digests: list[tuple[str, bytes]] = []  # hashed only once the rows are in the file
-        stop = self.n_rows
+        start = stop = self.n_rows
         n_new = 0 if columns is None else len(columns["t"])
-        self._reserve(self.n_rows, self.n_rows + n_new, self._pending_events)
+        self._reserve(start, start + n_new, n_events)
         if columns is not None:
-            start = self.n_rows
-            stop = start + len(columns["t"])
+            stop = start + n_new
             # the extent grows before the data are written: a failed write leaves fill values
             # inside it, which is why readers trust the committed count and not the extent
-            for name, _, shape, _ in CHANNELS:
+            for name, _, shape, _ in self.channels:
+                yield
                 ds = self.datasets[name]
                 ds.resize((stop, *shape))
                 data = np.ascontiguousarray(columns[name])
                 ds[start:stop] = data
                 if name in self.hashers:
                     digests.append((name, data.tobytes()))
-            if from_rows and self.truth_rows:
-                truth = np.array(self.truth_rows, dtype="<f8")
+            if from_rows and batch is not None and batch.truth_rows:
+                yield
+                truth = np.array(batch.truth_rows, dtype="<f8")
                 for j, tname in enumerate(self.truth_names):
                     ds = self.datasets["truth/" + tname]
                     ds.resize((stop,))
                     ds[start:stop] = truth[:, j]
         events_stop = self._events_written
-        if self._pending_events:
-            new = zip(self.events[-self._pending_events :], self._values_json[-self._pending_events :])
+        if n_events:
+            yield
+            first = self._events_written
+            new = zip(self.events[first : first + n_events], self._values_json[first : first + n_events])
             rows = np.array(
                 [
                     (
@@ -429,17 +551,14 @@ class RunWriter:
             self.events_ds.resize((old + len(rows),))
             self.events_ds[old:] = rows
             events_stop = old + len(rows)
+        yield
         assert self.f is not None
         self.f.flush()
         # every byte above is in the file now: count it, hash it, then say so in the durable record
         for name, written in digests:
             self.hashers[name].update(written)
         self.n_rows = stop
-        if from_rows:
-            self.rows.clear()
-            self.truth_rows.clear()
         self._events_written = events_stop
-        self._pending_events = 0
         self._commit()
         self._last_flush = time.monotonic()
 
@@ -455,7 +574,7 @@ class RunWriter:
         if stop == start and not n_events:
             return
         new_bytes = _METADATA_SLACK_BYTES
-        for _name, dtype, shape, _ in CHANNELS:
+        for _name, dtype, shape, _ in self.channels:
             new_bytes += _new_chunk_bytes(start, stop, self.chunk, np.dtype(dtype).itemsize * int(np.prod(shape)))
         new_bytes += len(self.truth_names) * _new_chunk_bytes(start, stop, self.chunk, 8)
         old_events = self.events_ds.shape[0]
@@ -573,7 +692,7 @@ class RunWriter:
         a filtered chunk's index entry also records its size and filter mask (_CHUNK_INDEX_ENTRY_BYTES).
         """
         row_bytes = {
-            f"samples/{name}": np.dtype(dtype).itemsize * int(np.prod(shape)) for name, dtype, shape, _ in CHANNELS
+            f"samples/{name}": np.dtype(dtype).itemsize * int(np.prod(shape)) for name, dtype, shape, _ in self.channels
         }
         row_bytes.update({f"truth/{name}": 8 for name in self.truth_names})
         chunks = -(-self.n_rows // self.chunk)

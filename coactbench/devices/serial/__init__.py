@@ -77,6 +77,18 @@ def max_sample_rate(rig: RigConfig, board_res_deg: float, board_max_rate_hz: flo
     return limit, "; ".join(reasons)
 
 
+class SerialStamps:
+    """The devices' own clocks for the tick just read (implements devices.base.DeviceStamps): the USM
+    board's time in its latest reply, and the number of the force frame the sensor's driver holds."""
+
+    def __init__(self, usm, force):
+        self.usm, self.force = usm, force
+
+    def stamps(self) -> tuple[float, int]:
+        last = self.usm.last
+        return (last.t_s if last is not None else float("nan"), self.force.frame_number)
+
+
 def open_serial_rig(rig: Rig):
     """Open the real rig's devices from the rig file's `connection` part (a RigDevices).
 
@@ -110,6 +122,7 @@ def open_serial_rig(rig: Rig):
         clock=WallClock(),  # the rig's time is the wall clock
         identities=[usm.identify(), force.identify()],
         link_stats={"usm": usm.stats, "force_sensor": force.stats},
+        stamps=SerialStamps(usm, force),
         max_sample_hz=hz,
         max_sample_hz_reason=reason,
         # a tick later than the board's watchdog would find the motor already disabled

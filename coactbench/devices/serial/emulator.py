@@ -535,10 +535,16 @@ class Emulator:
         return seq, counts
 
     def _usm_status(self, seq: int, now: float) -> str:
-        """The S reply: the board's microsecond clock, both encoders in counts, the flags."""
+        """The S reply: the board's microsecond clock, both encoders in counts, the flags.
+
+        The time is when the encoders were read, as a real board stamps its reply: here the world's
+        time (it moves in whole QUANTUM_S steps, so up to 1 ms before `now`), on the board's clock.
+        A setpoint in the same request took effect at that time too (decision 0021).
+        """
         w = self.world
         flags = (1 if w.enabled else 0) | (2 if self._watchdog_tripped else 0) | (4 if w.take_slip() else 0)
-        t_us = int((now - self.t0) * 1e6) & 0xFFFFFFFF
+        read_at = self._take_t0 + self._world_q * QUANTUM_S
+        t_us = int(round((read_at - self.t0) * 1e6)) & 0xFFFFFFFF
         return f"S {seq} {t_us} {round(w.usm_deg() / self.res_deg)} {round(w.link_deg() / self.link_res_deg)} {flags}"
 
     _USM_COMMANDS: ClassVar[dict[str, Callable[..., Any]]] = {

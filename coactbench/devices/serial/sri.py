@@ -165,6 +165,9 @@ class SriM8128:
         self.parser = SriFrameParser()
         self.tare_n = (0.0, 0.0, 0.0)
         self.latest: SriFrame | None = None
+        # the latest streamed frame's package number unwrapped (frames since the stream began, the
+        # missing ones counted): which frame a sample took, recorded as /samples/force_frame
+        self.frame_number = -1
         self.streaming = False
         self.stream_hz = 0.0
         self._stall_s = 0.0
@@ -219,6 +222,7 @@ class SriM8128:
         """
         self._ask("SMPF", f"{sample_hz:g}")
         self.parser.reset_sequence()
+        self.frame_number = -1  # the next streamed frame is frame 0
         self._send("AT+GSD")
         self.streaming = True
         self.stream_hz = float(sample_hz)
@@ -283,7 +287,7 @@ class SriM8128:
             frames = self.parser.feed(data)
             self._sync_stats()
             if frames:
-                self.latest = frames[-1]
+                self._took(frames[-1])
                 self._last_frame_at = now
                 return
         if now - self._last_frame_at > self._stall_s:
@@ -303,8 +307,16 @@ class SriM8128:
             frames = self.parser.feed(self._port.read_available(left))
             self._sync_stats()
             if frames:
-                self.latest = frames[-1]
+                self._took(frames[-1])
                 self._last_frame_at = self._port.monotonic()
+
+    def _took(self, frame: SriFrame) -> None:
+        """A streamed frame is the latest: its package number, unwrapped, from the stream's first frame."""
+        if self.latest is None or self.frame_number < 0:
+            self.frame_number = 0
+        else:
+            self.frame_number += (frame.package - self.latest.package) & 0xFFFF
+        self.latest = frame
 
     def _sync_stats(self) -> None:
         p, s = self.parser, self.stats
