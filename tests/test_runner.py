@@ -105,3 +105,60 @@ def test_a_flickering_slip_flag_is_one_slip_event_with_its_start_end_and_peak(tm
     assert first.values["peak_force_n"] >= abs(first.values["force_n"])
     assert "until 1.29" in first.message and "flagged 150 times" in first.message
     assert second.t == pytest.approx(2.0, abs=0.002) and second.values["flags"] == 1
+
+
+@pytest.mark.realtime
+def test_a_flush_slice_that_fails_on_a_paced_loop_stops_the_run_as_a_recorder_fault(paper_rig, tmp_path, monkeypatch):
+    """On the wall clock the flush is written in the loop's slack (decision 0021); a disk that fills
+    there is the same recorder fault as before: the motor held and disabled, the file `failed` with
+    the reason, every committed row the rows of the same seed's run in virtual time."""
+    import errno
+    import os
+
+    import numpy as np
+
+    from coactbench.errors import RecorderFault
+    from coactbench.protocol import protocol_from_text
+    from coactbench.storage import writer as writer_module
+
+    text = (
+        "kind: step\nname: full\ncommand_hz: 100\nsample_hz: 1000\nsettle_s: 0.1\n"
+        "amplitudes_deg: [2]\nhold_s: 0.6\nreturn_to_zero: true\n"
+    )
+    loaded = protocol_from_text(text, paper_rig.config, "<full>")
+    reference = tmp_path / "reference.h5"
+    run_protocol(loaded, paper_rig, open_devices("sim", paper_rig, loaded.model, 3), reference, seed=3)
+    calls = {"n": 0}
+    real = os.posix_fallocate
+
+    def fallocate(fd, offset, length):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the second flush, half a second in
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd, offset, length)
+
+    monkeypatch.setattr(writer_module.os, "posix_fallocate", fallocate)
+    out = tmp_path / "paced.h5"
+    devices = open_devices("sim", paper_rig, loaded.model, 3, realtime=True)
+    sliced = []
+    monkeypatch.setattr(
+        writer_module.RunWriter, "_start_slices", _recording(writer_module.RunWriter._start_slices, sliced)
+    )
+    with pytest.raises(RecorderFault, match="No space left on device"):
+        run_protocol(loaded, paper_rig, devices, out, seed=3)
+    assert sliced  # the paced loop's writer flushed in slices
+    run, want = read_run(out), read_run(reference)
+    assert run.status == "failed"
+    assert run.attrs["status_reason"] == "recorder fault: cannot write the run file (No space left on device)"
+    assert 0 < run.n < want.n
+    for name in ("t", "command", "constraint", "link", "force", "mode"):
+        assert np.array_equal(run.samples[name], want.samples[name][: run.n]), name
+    assert any(e.code == "safe_stop" and "held and disabled" in e.message for e in run.events)
+
+
+def _recording(method, calls: list):
+    def wrapped(self, *args):
+        calls.append(args)
+        return method(self, *args)
+
+    return wrapped

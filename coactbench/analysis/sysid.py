@@ -34,7 +34,7 @@ from dataclasses import dataclass
 from typing import cast
 
 import numpy as np
-from scipy import optimize, signal
+from scipy import interpolate, optimize, signal
 
 from ..lti import (
     WHOLE_SAMPLE_TOL,
@@ -79,10 +79,6 @@ _GRID_POINTS_MAX = 101
 
 # ----------------------------------------------------------------------------- the device's clock
 
-# a reading the device timed within this of a grid point is taken as at it (the board's clock counts
-# whole microseconds; the grid is computed in floating point)
-_ON_GRID_TOL_S = 2e-6
-
 
 @dataclass(frozen=True)
 class DeviceClockRecord:
@@ -92,6 +88,7 @@ class DeviceClockRecord:
     y: np.ndarray  # the output at each grid time, interpolated between the device's readings (deg)
     rate: float  # device seconds per run second, from the schedule's envelope
     offset_s: float  # the device's time at the record's first tick (the envelope's)
+    grid_shift_s: float  # the grid's shift from the envelope: the median lag of the commands' readings
     lag_p50_s: float  # how long after its tick (on the envelope) a reading was taken: median
     lag_p99_s: float  # and 99th percentile
     repeated: int  # readings the device timed at the same instant as the one before
@@ -110,12 +107,14 @@ def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample
     The device's clock is mapped to the schedule by its envelope: readings are never taken
     before their ticks, so the earliest device time less the tick's nominal time, near the
     start and near the end, gives the offset and the rate (device seconds per run second).
-    The grid is that envelope at every tick: grid[k] = offset + k * sample_period_s * rate.
-    u on the grid is the command of the last reading at or before the grid time (a held
-    command, as the device applied it); y is interpolated linearly between the readings.
-    A reading timed at the same instant as the one before (the same board cycle) is dropped
-    but for the last, whose command is the one in effect. A device time that goes back, or
-    is not a number, is a ValueError.
+    The grid is a tick apart on that clock, shifted from the envelope by the median lag of the
+    readings that brought a new command, so that the grid falls where the commands took
+    effect. u on the grid is the command of the last reading up to half a tick after the grid
+    time (each switch at the grid time nearest to it: exact on a board whose cycle is the
+    tick, as the emulator's); y is interpolated between the readings (Akima's cubic). A reading
+    timed at the same instant as the one before (the same board cycle) is dropped but for the
+    last, whose command is the one in effect. A device time that goes back, or is not a
+    number, is a ValueError.
     """
     d = np.asarray(device_t_s, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -138,18 +137,25 @@ def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample
     k1 = n - w + int(np.argmin(lead[n - w :]))
     rate = 1.0 + (lead[k1] - lead[k0]) / ((k1 - k0) * ts) if k1 > k0 else 1.0
     offset = float(lead[k0] - (rate - 1.0) * k0 * ts)
-    grid = offset + k * ts * rate
-    lag = d - grid
+    lag = d - (offset + k * ts * rate)  # how long after its tick each reading was taken
+    switches = np.nonzero(np.diff(u) != 0)[0] + 1
+    shift = float(np.median(lag[switches])) if switches.size else 0.0
+    period = ts * rate
+    grid = offset + shift + k * period
     keep = np.append(step > 0, True)  # the last reading of each instant
     d_kept, u_kept, y_kept = d[keep], u[keep], y[keep]
-    at = np.searchsorted(d_kept, grid + _ON_GRID_TOL_S, side="right") - 1
+    at = np.searchsorted(d_kept, grid + 0.5 * period, side="right") - 1
     u_grid = u_kept[np.maximum(at, 0)]  # before the first reading: the first command (the record starts at rest)
-    y_grid = np.interp(grid, d_kept, y_kept)
+    # Akima's piecewise cubic: the output is smooth between readings, and where a late tick left a
+    # gap of a few ms a straight line cuts the corner of a transient (on a synthetic record with
+    # 3 % of the ticks 1-3 ms late it left 0.03 ms of the delay's bias; Akima's, 0.005 ms)
+    y_grid = interpolate.Akima1DInterpolator(d_kept, y_kept)(np.clip(grid, d_kept[0], d_kept[-1]))
     return DeviceClockRecord(
         u=u_grid,
         y=y_grid,
         rate=float(rate),
         offset_s=offset,
+        grid_shift_s=shift,
         lag_p50_s=float(np.percentile(lag, 50)),
         lag_p99_s=float(np.percentile(lag, 99)),
         repeated=int(n - np.count_nonzero(keep)),

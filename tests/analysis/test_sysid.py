@@ -18,6 +18,7 @@ from coactbench.analysis.sysid import (
     fit_percent,
     frequency_response,
     natural_frequency_and_damping,
+    on_device_clock,
     simulate_tf,
     zoh_delay_discretise,
 )
@@ -257,3 +258,81 @@ def test_bad_inputs():
         estimate_tf(u, y, 1e-3, n_poles=1, n_zeros=2)
     with pytest.raises(ValueError):
         simulate_tf((1.0, 2.0, 3.0), (1.0, 2.0), 0.0, u, 1e-3)
+
+
+# ---- read-time jitter and the device's clock (decision 0021) -----------------------------------
+
+
+def _jittered_serial_record(board_cycle_s: float | None, seed: int = 4):
+    """An MLS through the paper's T(s) as a serial rig records it, made independently of the package.
+
+    Tick k (1 kHz, a command every 10th) reaches the board at k ms + 0.3 ms + a random lag
+    (exponential, mean 0.15 ms; 3 % of the ticks 1-3 ms late; never before the previous one
+    answered). The board reads its encoders, and applies a setpoint, at its own time: the start
+    of its cycle (board_cycle_s, as the emulator's 1 ms) or, with None, the moment the request
+    came (to the fine grid's 0.1 ms). The host records the setpoint and the reading at the tick's
+    nominal time. Returns (u, y, board_t, fine u, fine y, fine step).
+    """
+    from ._synthetic import lsim_held
+
+    rng = np.random.default_rng(seed)
+    n, ts, fine_dt = 6000, 1e-3, 1e-4
+    levels = 2.2 * np.where(rng.random(n // 20) < 0.5, -1.0, 1.0)
+    u_nominal = np.repeat(levels, 20)
+    lag = 0.3e-3 + rng.exponential(0.15e-3, n)
+    lag += np.where(rng.random(n) < 0.03, rng.uniform(1e-3, 3e-3, n), 0.0)
+    arrive = np.arange(n) * ts + lag
+    for k in range(1, n):
+        arrive[k] = max(arrive[k], arrive[k - 1] + 0.15e-3)
+    if board_cycle_s is None:
+        board = np.round(arrive / fine_dt) * fine_dt
+    else:
+        board = np.floor(arrive / board_cycle_s + 1e-9) * board_cycle_s
+    steps = np.round(board / fine_dt).astype(int)
+    n_fine = steps[-1] + 200
+    u_fine = np.zeros(n_fine)
+    for k in range(0, n, 10):  # the command applied from its board time on
+        u_fine[steps[k] :] = u_nominal[k]
+    y_fine = lsim_held(PAPER_NUM, PAPER_DEN, PAPER_DELAY_S, u_fine, fine_dt)
+    return u_nominal, y_fine[steps], board
+
+
+@pytest.mark.parametrize("board_cycle_s", [1e-3, None], ids=["1 ms board cycle", "timed on arrival"])
+def test_the_device_clock_removes_the_read_time_jitter_from_the_delay(board_cycle_s):
+    u, y, board = _jittered_serial_record(board_cycle_s)
+    ts = 1e-3
+    nominal = estimate_tf(u, y, ts, rest_deg=0.0)
+    timed = on_device_clock(board, u, y, ts)
+    corrected = estimate_tf(timed.u, timed.y, ts, rest_deg=0.0)
+    err_nominal = nominal.delay_s - PAPER_DELAY_S
+    err_corrected = corrected.delay_s - PAPER_DELAY_S
+    print(f"delay error: nominal {err_nominal * 1e3:+.3f} ms, on the device's clock {err_corrected * 1e3:+.3f} ms")
+    assert abs(err_nominal) > 0.1e-3  # the jitter biases the fit at the nominal ticks
+    assert abs(err_corrected) < 0.05e-3
+    assert corrected.fit_percent > nominal.fit_percent
+    assert timed.rate == pytest.approx(1.0, abs=1e-6)
+
+
+def test_the_device_clock_rate_is_taken_from_the_envelope():
+    """A board clock 100 ppm fast, readings late by up to 0.5 ms: the rate from the earliest readings."""
+    rng = np.random.default_rng(1)
+    k = np.arange(5000)
+    board = 12.0 + 1.0001 * (k * 1e-3 + rng.uniform(0.0, 0.5e-3, k.size))
+    u = np.where((k // 20) % 2 == 0, 1.0, -1.0)
+    timed = on_device_clock(board, u, np.zeros(k.size), 1e-3)
+    assert timed.rate == pytest.approx(1.0001, abs=2e-6)
+    assert timed.offset_s == pytest.approx(12.0, abs=0.02e-3)
+    assert 0.0 < timed.lag_p50_s < 0.5e-3 * 1.0001 and timed.repeated == 0
+
+
+@pytest.mark.parametrize(
+    "board, why",
+    [
+        (np.r_[np.arange(30) * 1e-3, np.nan], "missing at 1 samples"),
+        (np.r_[np.arange(30) * 1e-3, 0.01], "goes back at sample 30"),
+        (np.arange(10) * 1e-3, "too few"),
+    ],
+)
+def test_a_device_clock_that_cannot_be_mapped_is_refused(board, why):
+    with pytest.raises(ValueError, match=why):
+        on_device_clock(board, np.zeros(board.size), np.zeros(board.size), 1e-3)

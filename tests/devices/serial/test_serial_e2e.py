@@ -186,6 +186,19 @@ def test_step_protocol_matches_the_simulated_rig(make_emulator, tmp_path):
     assert serial.attrs["link_usm_sent"] > 0 and serial.attrs["link_force_sensor_sent"] > 0
     assert emu.saw_disable and emu.watchdog_trips == 0
     assert emu.received["P"] >= 320 and emu.received["F"] >= 320
+    # the devices' own clocks beside each sample (decision 0021): the board's time of each reply,
+    # never going back and whole milliseconds of the emulator's world, and the force frame taken
+    board_t, frames = serial.samples["usm_board_t"], serial.samples["force_frame"]
+    assert serial.units["usm_board_t"] == "s" and serial.units["force_frame"] == "frames"
+    assert np.all(np.diff(board_t) >= 0) and np.all(np.diff(frames) >= 0) and frames[0] >= 0
+    assert np.allclose(np.round((board_t - board_t[0]) * 1000), (board_t - board_t[0]) * 1000, atol=1e-3)
+    # a tick's reading is taken after the tick (never before), on the board's clock as on the run's
+    lead_s = board_t - serial.samples["t"]
+    assert np.percentile(lead_s - lead_s.min(), 50) < 0.002
+    # the stream runs at sample_hz: about as many frames went by as ticks (some read twice or skipped)
+    assert frames[-1] - frames[0] == pytest.approx(serial.n, rel=0.2)
+    # the simulated rig records no device clock: its readings are taken at their ticks
+    assert "usm_board_t" not in sim.samples and "force_frame" not in sim.samples
 
 
 @pytest.mark.realtime

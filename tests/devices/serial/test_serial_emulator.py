@@ -46,6 +46,24 @@ def test_the_drivers_identify_the_emulator_and_read_its_sensors(emulator):
     force.close()
 
 
+def test_the_board_time_is_when_the_world_was_read(emulator):
+    """The S reply's t_us is the time of the state it reports: the world's, whole 1 ms steps, never
+    after the moment the reply was asked for (decision 0021)."""
+    usm = CoactUsm(emulator.usm_port, 921600, TEST_TIMEOUT_S)
+    try:
+        times = []
+        for _ in range(20):
+            asked = time.perf_counter() - emulator.t0
+            times.append((asked, usm.poll().t_s))
+            time.sleep(0.0013)
+    finally:
+        usm.close()
+    for asked, board in times:
+        assert board * 1000 == pytest.approx(round(board * 1000), abs=1e-3)
+        assert board <= time.perf_counter() - emulator.t0 and board > asked - 0.0015
+    assert [b for _, b in times] == sorted(b for _, b in times)
+
+
 def test_setpoints_move_the_constraint_through_the_plant(emulator):
     usm = CoactUsm(emulator.usm_port, 921600, TEST_TIMEOUT_S)
     usm.zero()
