@@ -6,7 +6,8 @@ them as written, on this machine. For each example it starts `coactbench sim ser
 --protocol` (the emulator, its own process, its hand playing the protocol), runs
 `coactbench run --device serial` against it (another process), runs the same protocol on the
 simulated rig directly, analyses both, and prints the key results side by side with the
-tick lateness. Nothing is asserted.
+tick lateness; for the MLS also the delay and fit of the serial run analysed at its nominal
+tick times (without the board's clock, decision 0021). Nothing is asserted.
 
     python benchmarks/bench_serial_examples.py [--only step,mls]
 """
@@ -75,6 +76,7 @@ def main() -> None:
 
     from coactbench.analyze import analyze_run
     from coactbench.devices.sim.devices import build_sim_rig
+    from coactbench.kinds import make_hand
     from coactbench.protocol import load_protocol
     from coactbench.rig import load_rig
     from coactbench.runner import run_protocol
@@ -115,15 +117,16 @@ def main() -> None:
                 print(f"{name}: the serial run failed (exit {proc.returncode}): {proc.stderr.strip()}")
                 continue
             serial = read_run(out, with_truth=False)
-            rig = load_rig()
+            rig = load_rig()  # the rig `sim serve` serves by default
             loaded = load_protocol(protocol, rig.config)
             direct_path = tmp / f"{name}-direct.h5"
+            seed = rig.config.sim.seed
             run_protocol(
                 loaded,
                 rig,
-                build_sim_rig(rig.config, loaded.model, rig.config.sim.seed),
+                build_sim_rig(rig.config, make_hand(loaded.model, rig.config, seed), seed),
                 direct_path,
-                seed=rig.config.sim.seed,
+                seed=seed,
             )
             got = analyze_run(serial).results
             want = analyze_run(read_run(direct_path, with_truth=False)).results
@@ -139,6 +142,13 @@ def main() -> None:
                 a, b = got[key].value, want[key].value
                 diff = f"{100 * (a - b) / b:+.1f} %" if b else ""
                 print(f"  {key:38} {a:12.5g} {b:12.5g} {diff:>11}")
+            if "usm_board_t" in serial.samples:
+                # the same run analysed at its nominal tick times, as before the board's clock (0021)
+                del serial.samples["usm_board_t"]
+                nominal = analyze_run(serial).results
+                for key in ("delay_s", "fit_percent") if name == "mls" else ():
+                    a, b = nominal[key].value, want[key].value
+                    print(f"  {key + ' (nominal ticks)':38} {a:12.5g} {b:12.5g} {100 * (a - b) / b:+10.1f} %")
 
 
 if __name__ == "__main__":

@@ -80,13 +80,16 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
         assert got[key].value == pytest.approx(want[key].value, rel=0.10), key
     if name == "mls":
         # Over the ports each sample is read a fraction of a millisecond after its tick, when the
-        # emulator serves it (its physics moves in 1 ms steps), so the response looks earlier:
-        # 6.2-6.9 ms measured against 7.0 ms direct. 10 % of 7 ms is below that resolution.
+        # emulator serves it (its world moves in 1 ms steps), and a late tick's setpoint takes effect
+        # late: at the nominal tick times the response looked earlier (6.2-6.9 ms against 7.0 ms
+        # direct). The analysis places readings and setpoints at the board's time (usm_board_t,
+        # decision 0021): measured within 0.015 ms of the direct sim at 200 Hz, 0.085 ms at 1 kHz on
+        # a busy machine; 0.3 ms leaves a shared machine its margin.
         print(f"mls delay_s: serial {got['delay_s'].value:.5g}, direct {want['delay_s'].value:.5g}")
-        assert got["delay_s"].value == pytest.approx(want["delay_s"].value, abs=0.001)
-        # the same timing jitter is what the model cannot explain: the fit drops from 99.7 % to
-        # 90-95 % on an idle machine, and with the ticks a busy machine starts a few ms late (on
-        # schedule as judged above) to 79-92 % measured; far above what a broken path would give
+        assert got["delay_s"].value == pytest.approx(want["delay_s"].value, abs=0.0003)
+        assert any("timed by the USM board's clock" in note for note in analyze_run(serial).notes)
+        # what the board's clock cannot mend (readings missing where ticks were late, interpolated)
+        # keeps the fit below the direct sim's 99.7 %: 98.5-99.1 % measured (90-95 % before it)
         print(f"mls fit_percent: serial {got['fit_percent'].value:.4g}, direct {want['fit_percent'].value:.4g}")
-        assert got["fit_percent"].value >= 60.0
+        assert got["fit_percent"].value >= 90.0
     assert emu.saw_disable
