@@ -1,15 +1,19 @@
 """Tick lateness of `run --device serial` over the emulator's ptys, at 100 Hz and 1000 Hz.
 
 The emulator runs as its own process (`coactbench sim serve`), as a board would; the run
-happens in this process through open_serial_rig and the runner. Prints, per sample rate,
-three loops measured in the same run: the plain sleep with the flush at once (the loop
-before issue 14), the clock's sleep then spin with the flush at once (`SPIN_S`, commit
-ad783a0), and the sleep then spin with the flush in slices in the loop's slack (the runner
-as it is: RunWriter(sliced=True), decision 0021); for each, the tick lateness p50 / p99 /
-max, the ticks more than 1 ms late, the run's wall time and the link statistics.
+happens in this process through open_serial_rig and the runner. Four loops, each run
+`--repeats` times, interleaved, in the same benchmark:
+
+- `sleep`: the plain sleep, the flush at once (before issue 14);
+- `+spin`: the clock's sleep then spin (`SPIN_S`, commit ad783a0);
+- `+sliced`: and the flush written in slices in the loop's slack (RunWriter(sliced=True)):
+  the runner as it is.
+
+For each: the tick lateness p50 / p99 / max (the median over the repeats, and over all of
+their ticks pooled), the ticks more than 1 ms late, the wall time and the link statistics.
 Nothing is asserted: the figures depend on the machine and on what else runs on it.
 
-    python benchmarks/bench_serial_timing.py [--seconds 3] [--rates 100,1000]
+    python benchmarks/bench_serial_timing.py [--seconds 5] [--rates 100,1000] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ return_to_zero: true
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=3.0, help="length of each run (s)")
+    parser.add_argument("--seconds", type=float, default=5.0, help="length of each run (s)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs of each loop, interleaved")
     parser.add_argument("--rates", default="100,1000", help="sample rates to measure, comma-separated (Hz)")
     args = parser.parse_args()
 
@@ -59,11 +64,12 @@ def main() -> None:
             kwargs["sliced"] = False
             super().__init__(*args, **kwargs)
 
+    spin = clock.SPIN_S
     loops = (
-        ("sleep, flush", 0.0, FlushAtOnce),
-        ("spin, flush", clock.SPIN_S, FlushAtOnce),
-        ("spin, sliced", clock.SPIN_S, RunWriter),
-    )
+        ("sleep", 0.0, FlushAtOnce),
+        ("+spin", spin, FlushAtOnce),
+        ("+sliced", spin, RunWriter),
+    )  # the clock's spin
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -85,30 +91,50 @@ def main() -> None:
                 f"serial timing over ptys ({os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}); "
                 f"{args.seconds:g} s step runs, commands at 100 Hz"
             )
-            print(
-                f"{'loop':>12}  {'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'>1 ms':>6}  {'wall s':>7}  "
-                "status    link usm / force_sensor"
-            )
-            for hz, (wait, spin_s, writer) in itertools.product((float(r) for r in args.rates.split(",")), loops):
-                clock.SPIN_S = spin_s
-                runner.RunWriter = writer
+            header = f"{'loop':>12}  {'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'>1 ms':>6}"
+            print(header + f"  {'wall s':>7}  status    link usm / force_sensor")
+            pooled: dict[tuple[str, float], list[np.ndarray]] = {}
+            summary: dict[tuple[str, float], list[tuple[float, float, float, int]]] = {}
+            rates = [float(r) for r in args.rates.split(",")]
+            for _, hz, (wait, spin_s, writer) in itertools.product(range(args.repeats), rates, loops):
+                clock.SPIN_S, runner.RunWriter = spin_s, writer
                 hold_s = max(round((args.seconds - 0.2) / 6, 2), 0.05)  # whole command periods
                 loaded = protocol_from_text(
                     STEP.format(hz=f"{hz:g}", hold_s=f"{hold_s:.3f}"), rig.config, f"<bench {hz:g} Hz>"
                 )
                 devices = open_serial_rig(rig)
-                path = tmp / f"bench-{hz:g}-{wait.replace(', ', '-')}.h5"
+                path = tmp / f"bench-{hz:g}-{len(list(tmp.iterdir()))}.h5"
                 t0 = time.perf_counter()
                 result = run_protocol(loaded, rig, devices, path, seed=0)
                 wall = time.perf_counter() - t0
                 run = read_run(path)
+                path.unlink()
                 late_ms = run.samples["tick_late"] * 1000
+                figures = (
+                    float(np.percentile(late_ms, 50)),
+                    float(np.percentile(late_ms, 99)),
+                    float(late_ms.max()),
+                    int(np.sum(late_ms > 1)),
+                )
+                pooled.setdefault((wait, hz), []).append(late_ms)
+                summary.setdefault((wait, hz), []).append(figures)
                 stats = {k: v for k, v in run.attrs.items() if k.startswith("link_")}
                 usm = "/".join(str(stats[f"link_usm_{k}"]) for k in ("sent", "lost", "corrupted"))
                 force = "/".join(str(stats[f"link_force_sensor_{k}"]) for k in ("lost", "corrupted", "gaps"))
                 print(
-                    f"{wait:>12}  {hz:9g}  {np.percentile(late_ms, 50):7.3f}  {np.percentile(late_ms, 99):7.3f}  {late_ms.max():7.3f}  "
-                    f"{int(np.sum(late_ms > 1)):6d}  {wall:7.2f}  {result.status:8}  sent/lost/corrupted {usm}; lost/corrupted/gaps {force}"
+                    f"{wait:>12}  {hz:9g}  {figures[0]:7.3f}  {figures[1]:7.3f}  {figures[2]:7.3f}  {figures[3]:6d}  "
+                    f"{wall:7.2f}  {result.status:8}  sent/lost/corrupted {usm}; lost/corrupted/gaps {force}"
+                )
+            print(
+                f"\nmedians over {args.repeats} runs of each loop; then every tick of them pooled (load {os.getloadavg()[0]:.2f})"
+            )
+            print(header + f"  {'pooled p50':>10}  {'p99':>6}  {'max':>6}")
+            for (wait, hz), rows in summary.items():
+                med = np.median(np.array(rows), axis=0)
+                all_ms = np.concatenate(pooled[(wait, hz)])
+                print(
+                    f"{wait:>12}  {hz:9g}  {med[0]:7.3f}  {med[1]:7.3f}  {med[2]:7.3f}  {med[3]:6.0f}  "
+                    f"{np.percentile(all_ms, 50):10.3f}  {np.percentile(all_ms, 99):6.3f}  {all_ms.max():6.2f}"
                 )
         finally:
             serve.send_signal(signal.SIGINT)
