@@ -10,7 +10,9 @@ happens in this process through open_serial_rig and the runner. Four loops, each
   the runner as it is.
 
 For each: the tick lateness p50 / p99 / max (the median over the repeats, and over all of
-their ticks pooled), the ticks more than 1 ms late, the wall time and the link statistics.
+their ticks pooled), the ticks more than 1 ms late, the wall time and the link statistics,
+and how late the ticks that followed flush work started (the tick after each flush at once,
+or after each slice): the flush's own share of the lateness.
 Nothing is asserted: the figures depend on the machine and on what else runs on it.
 
     python benchmarks/bench_serial_timing.py [--seconds 5] [--rates 100,1000] [--repeats 3]
@@ -57,12 +59,42 @@ def main() -> None:
     from coactbench.runner import run_protocol
     from coactbench.storage import RunWriter, read_run
 
-    class FlushAtOnce(RunWriter):
+    class Counted(RunWriter):
+        """The runner's recorder, noting after which tick (row) each piece of flush work was done."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.appended = 0
+            self.worked_after: list[int] = []  # the row after which a flush or a slice was written
+
+        def append(self, *args, **kwargs):
+            self.appended += 1
+            super().append(*args, **kwargs)
+
+        def flush(self):
+            self.worked_after.append(self.appended - 1)
+            super().flush()
+
+        def flush_step(self):
+            self.worked_after.append(self.appended - 1)
+            return super().flush_step()
+
+    class FlushAtOnce(Counted):
         """The recorder as it was: a due flush written at once, inside the tick that made it due."""
 
         def __init__(self, *args, **kwargs):
             kwargs["sliced"] = False
             super().__init__(*args, **kwargs)
+
+    writers: list[Counted] = []
+
+    def recorder(cls):
+        def make(*args, **kwargs):
+            w = cls(*args, **kwargs)
+            writers.append(w)
+            return w
+
+        return make
 
     spin = clock.SPIN_S
     loops = (
@@ -94,10 +126,11 @@ def main() -> None:
             header = f"{'loop':>12}  {'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'>1 ms':>6}"
             print(header + f"  {'wall s':>7}  status    link usm / force_sensor")
             pooled: dict[tuple[str, float], list[np.ndarray]] = {}
+            after_flush: dict[tuple[str, float], list[np.ndarray]] = {}
             summary: dict[tuple[str, float], list[tuple[float, float, float, int]]] = {}
             rates = [float(r) for r in args.rates.split(",")]
             for _, hz, (wait, spin_s, writer) in itertools.product(range(args.repeats), rates, loops):
-                clock.SPIN_S, runner.RunWriter = spin_s, writer
+                clock.SPIN_S, runner.RunWriter = spin_s, recorder(writer)
                 hold_s = max(round((args.seconds - 0.2) / 6, 2), 0.05)  # whole command periods
                 loaded = protocol_from_text(
                     STEP.format(hz=f"{hz:g}", hold_s=f"{hold_s:.3f}"), rig.config, f"<bench {hz:g} Hz>"
@@ -110,6 +143,9 @@ def main() -> None:
                 run = read_run(path)
                 path.unlink()
                 late_ms = run.samples["tick_late"] * 1000
+                # the ticks that followed flush work (a flush at once, or a slice): how late they started
+                after = sorted({k + 1 for k in writers[-1].worked_after if 0 <= k + 1 < late_ms.size})
+                after_flush.setdefault((wait, hz), []).append(late_ms[after])
                 figures = (
                     float(np.percentile(late_ms, 50)),
                     float(np.percentile(late_ms, 99)),
@@ -128,13 +164,16 @@ def main() -> None:
             print(
                 f"\nmedians over {args.repeats} runs of each loop; then every tick of them pooled (load {os.getloadavg()[0]:.2f})"
             )
-            print(header + f"  {'pooled p50':>10}  {'p99':>6}  {'max':>6}")
+            print(header + f"  {'pooled p50':>10}  {'p99':>6}  {'max':>6}   the ticks after flush work: n, p50, max")
             for (wait, hz), rows in summary.items():
                 med = np.median(np.array(rows), axis=0)
                 all_ms = np.concatenate(pooled[(wait, hz)])
+                after = np.concatenate(after_flush[(wait, hz)])
                 print(
                     f"{wait:>12}  {hz:9g}  {med[0]:7.3f}  {med[1]:7.3f}  {med[2]:7.3f}  {med[3]:6.0f}  "
-                    f"{np.percentile(all_ms, 50):10.3f}  {np.percentile(all_ms, 99):6.3f}  {all_ms.max():6.2f}"
+                    f"{np.percentile(all_ms, 50):10.3f}  {np.percentile(all_ms, 99):6.3f}  {all_ms.max():6.2f}   "
+                    f"{after.size:4d}, {np.percentile(after, 50) if after.size else 0:.3f}, "
+                    f"{after.max() if after.size else 0:.3f} ms"
                 )
         finally:
             serve.send_signal(signal.SIGINT)
