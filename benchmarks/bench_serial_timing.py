@@ -100,7 +100,7 @@ def main() -> None:
     loops = (
         ("sleep", 0.0, FlushAtOnce),
         ("+spin", spin, FlushAtOnce),
-        ("+sliced", spin, RunWriter),
+        ("+sliced", spin, Counted),
     )  # the clock's spin
 
     with tempfile.TemporaryDirectory() as tmp:
