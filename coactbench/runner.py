@@ -32,7 +32,7 @@ from .tare import tare_problem, tare_values
 # sets and clears the board's flag many times a second, and one event per edge buries the log
 SLIP_QUIET_S = 0.1
 # On a loop that keeps real time the recorder's flush is written a slice at a time in the slack
-# before the next tick (RunWriter(sliced=True), decision 0021): a slice takes about 0.1 ms, and one
+# before the next tick (RunWriter(sliced=True), decision 0021): a slice takes 0.1-0.3 ms, and one
 # is started only while this much is left before the tick's deadline (the clock's spin, 0.3 ms,
 # and the slice itself)
 FLUSH_SLICE_MARGIN_S = 0.0005

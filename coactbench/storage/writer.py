@@ -29,8 +29,8 @@ still goes to the durable record (in place: it needs no new disk space), and the
 are parked, never closed.
 
 On a loop that keeps real time (`sliced=True`: the serial rig, `--realtime`) a flush is not
-done at once when it falls due: the rows are taken as a batch and written in slices of about
-0.1 ms (the columns, the reservation, one channel, the events, HDF5's flush and the durable
+done at once when it falls due: the rows are taken as a batch and written in slices of
+0.1-0.3 ms (the columns, the reservation, one channel, the events, HDF5's flush and the durable
 record), one at a time when the loop calls `flush_step` in the slack before its next tick
 (decision 0021). A writer thread would not help: h5py holds the GIL through its writes
 (measured: the loop's thread kept from it up to 7.8 ms while another thread flushed). The
@@ -349,7 +349,7 @@ class RunWriter:
         return self._flushing is not None
 
     def flush_step(self) -> bool:
-        """Write the next slice of the flush under way (about 0.1 ms); whether more is left.
+        """Write the next slice of the flush under way (0.1-0.3 ms); whether more is left.
 
         A failed slice raises RecorderError, as a failed flush does, and the writer refuses
         every later write.
