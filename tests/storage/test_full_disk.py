@@ -29,7 +29,9 @@ SEED = 5
 PROTOCOL = PROTOCOLS / "free.yaml"  # 30 s at 1 kHz with the simulator's truth: about 3 MB
 
 
-def _run_unchecked(out: Path, limit_bytes: int | None = None, protocol: Path = PROTOCOL) -> subprocess.CompletedProcess:
+def _run_unchecked(
+    out: Path, limit_bytes: int | None = None, protocol: Path = PROTOCOL, *extra: str
+) -> subprocess.CompletedProcess:
     """`coactbench run` in a child whose room check is off (and whose files are limited to `limit_bytes`)."""
 
     def small_files_only() -> None:
@@ -40,7 +42,8 @@ def _run_unchecked(out: Path, limit_bytes: int | None = None, protocol: Path = P
     code = (
         "import sys; import coactbench.runner as runner; runner.check_room_for = lambda *a: None; "
         "from coactbench.cli import main; "
-        f"sys.argv = ['coactbench', 'run', {str(protocol)!r}, '-o', {str(out)!r}, '--seed', '{SEED}', '-q']; "
+        f"sys.argv = ['coactbench', 'run', {str(protocol)!r}, '-o', {str(out)!r}, '--seed', '{SEED}', '-q', "
+        f"*{list(extra)!r}]; "
         "raise SystemExit(main())"
     )
     return subprocess.run(
@@ -107,6 +110,44 @@ def test_a_limit_below_the_first_flush_keeps_no_sample_and_still_reads_failed(tm
     out = tmp_path / "tiny.h5"
     proc = _run_unchecked(out, 150_000)
     assert _check_faulted(out, proc, reference, "File too large") == 0
+
+
+# a 5 s step run: its rows pass the first 4096-row chunk, so a flush late in the run must reserve new chunks
+PACED_STEP = """\
+kind: step
+name: paced-full
+command_hz: 100
+sample_hz: 1000
+settle_s: 0.2
+amplitudes_deg: [1, 4, 8]
+hold_s: 0.8
+return_to_zero: true
+"""
+
+
+@pytest.mark.realtime
+def test_a_file_size_limit_reached_by_the_paced_loop_keeps_every_sample_before_it(tmp_path):
+    """On the wall clock (`--realtime`, as on the serial rig) the flush is written in slices in the
+    loop's slack (decision 0021): the limit reached at the flush that starts the second chunks is
+    the same recorder fault, with every sample before it, as the flush at once gives."""
+    protocol = tmp_path / "paced.yaml"
+    protocol.write_text(PACED_STEP)
+    # the reference takes the per-tick loop, as --realtime does (the block-stepped one agrees with it
+    # in /truth to 1e-13 only: decision 0019)
+    from coactbench.backends import open_devices
+    from coactbench.protocol import load_protocol
+    from coactbench.rig import load_rig
+    from coactbench.runner import run_protocol
+
+    rig = load_rig()
+    loaded = load_protocol(protocol, rig.config)
+    reference_path = tmp_path / "reference.h5"
+    devices = open_devices("sim", rig, loaded.model, SEED)
+    run_protocol(loaded, rig, devices, reference_path, seed=SEED, block_stepping=False)
+    reference = read_run(reference_path)
+    out = tmp_path / "limited.h5"
+    proc = _run_unchecked(out, 1_000_000, protocol, "--realtime")
+    assert _check_faulted(out, proc, reference, "File too large") >= 4000  # the flushes within the first chunks
 
 
 # ---- a real, small file system ----------------------------------------------------------------
