@@ -244,20 +244,27 @@ class RunWriter:
         self._state_ptr = 0
         self._fd = -1
         self.f: h5py.File | None = None
+        # The file is made under a name no listing takes for a run (`.NAME.h5.creating`) and renamed
+        # to its own once it is a SWMR file with its durable record: a kill while HDF5 writes the
+        # first metadata (1 of 30 timed kills of benchmarks/campaign_sigkill.py) left a file that
+        # opened nowhere; now the run file is either absent or a file that reads.
+        creating = self.path.with_name(f".{self.path.name}.creating")
         try:
-            self._create(attrs, protocol_yaml, rig_yaml)
+            creating.unlink(missing_ok=True)  # what a kill left of an earlier try at this name
+            self._create(creating, attrs, protocol_yaml, rig_yaml)
+            os.rename(creating, self.path)
         except (OSError, RuntimeError) as exc:
             # a disk that is full already: leave no half-made file behind, and never tear down the handle
             if self.f is not None:
                 _ABANDONED.append(self.f)
             if self._fd >= 0:
                 os.close(self._fd)
-            self.path.unlink(missing_ok=True)
+            creating.unlink(missing_ok=True)
             raise RecorderError(os_error_reason(exc)) from None
         self._last_flush = time.monotonic()
 
-    def _create(self, attrs: dict[str, Any], protocol_yaml: str, rig_yaml: str) -> None:
-        self.f = f = h5py.File(self.path, "w", libver="latest")
+    def _create(self, path: Path, attrs: dict[str, Any], protocol_yaml: str, rig_yaml: str) -> None:
+        self.f = f = h5py.File(path, "w", libver="latest")
         root = f.attrs
         base = {
             "format": FORMAT,
@@ -312,7 +319,7 @@ class RunWriter:
         self._state_at = int(state.id.get_offset())
         del committed, state  # HDF5 never touches them again; only os.pwrite below does
         f.swmr_mode = True
-        self._fd = os.open(self.path, os.O_WRONLY)
+        self._fd = os.open(path, os.O_WRONLY)
 
     def append(
         self,

@@ -403,3 +403,25 @@ def test_the_room_asked_for_the_compressed_copy_bounds_it_when_nothing_compresse
         stored, raw = f["samples/command"].id.get_storage_size(), 20_000 * 8
         assert stored >= 0.99 * raw  # deflate found nothing to take out
     assert path.stat().st_size <= swmr_bytes + slack
+
+
+def test_a_kill_while_the_file_is_made_leaves_no_run_file_and_the_next_run_takes_the_name(tmp_path):
+    """The file is made as `.NAME.h5.creating` and renamed once it is a SWMR file with its record: a
+    kill before the rename (here: at it) leaves no file under the run's name, nothing a listing takes
+    for a run, and a later writer at that name starts afresh."""
+    out = tmp_path / "made.h5"
+    code = (
+        "import os, sys; from coactbench.storage import writer; "
+        "writer.os.rename = lambda *a: os._exit(9); "
+        f"writer.RunWriter({str(out)!r}, attrs={{'kind': 'step', 'name': 'k'}}, protocol_yaml='kind: step\\n', "
+        "rig_yaml='rig_id: x\\n')"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 9, proc.stderr
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == [".made.h5.creating"]
+    w = _writer(tmp_path, "made.h5")
+    w.append(0.0, 0, 0, 0, (0, 0, 0), 0, 0.0)
+    w.close("complete")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["made.h5"]
+    assert read_run(out).n == 1
