@@ -185,3 +185,28 @@ def test_an_unanswered_command_and_a_lost_frame_are_device_errors():
 
 def test_115200_baud_carries_about_370_frames_a_second():
     assert sri_max_frame_hz(115200) == pytest.approx(371.6, abs=0.1)
+
+
+def test_the_frame_number_counts_the_stream_across_the_wrap_and_the_frames_missed():
+    """force_frame (decision 0021): the latest frame's package number unwrapped, 0 for the stream's
+    first frame; a read between frames repeats the number, the frames missed count too."""
+    script = OPEN + [
+        (b"AT+SMPF=100\r\n", b"ACK+SMPF=100$OK\r\n"),
+        (b"AT+GSD\r\n", [(0.01, frame(65534, 1.0)), (0.01, frame(65535, 2.0)), (0.01, frame(0, 3.0) + frame(2, 4.0))]),
+        (b"AT+GSD=STOP\r\n", b"ACK+GSD=STOP$OK\r\n"),
+    ]
+    with ExpectedPort(script) as peer:
+        sri = SriM8128(peer, 115200, 0.3)
+        assert sri.frame_number == -1  # no stream yet
+        sri.start(100)
+        numbers = [sri.frame_number]
+        for _ in range(3):
+            peer.sleep(0.01)
+            sri.read_n()
+            numbers.append(sri.frame_number)
+        sri.read_n()  # nothing new
+        numbers.append(sri.frame_number)
+        assert numbers == [0, 1, 4, 4, 4]
+        assert sri.read_n() == (4.0, 0.0, 0.0)
+        sri.close()
+    assert sri.stats.gaps == 1 and sri.stats.lost == 1
