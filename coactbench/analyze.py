@@ -15,14 +15,13 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from . import __version__, kinds
 from .errors import InputError
 from .kinds.base import Result
 from .protocol import protocol_from_text
 from .rig import RigConfig, rig_from_text
 from .storage import RunData, analysis_path
+from .yamlio import safe_dump_for_parsing, safe_load
 
 ANALYSIS_FORMAT = "coactbench.analysis"
 ANALYSIS_FORMAT_VERSION = 1
@@ -62,10 +61,10 @@ class RunAnalysis:
 
 def run_rig(run: RunData) -> RigConfig:
     """The rig the run was recorded on, from its /rig (device identities set aside)."""
-    data = yaml.safe_load(run.rig_yaml) or {}
+    data = safe_load(run.rig_yaml) or {}
     data.pop("devices", None)
     data.pop("simulated", None)
-    return rig_from_text(yaml.safe_dump(data, sort_keys=False), f"{run.path}:/rig").config
+    return rig_from_text(safe_dump_for_parsing(data), f"{run.path}:/rig").config
 
 
 def run_protocol_model(run: RunData, rig: RigConfig):

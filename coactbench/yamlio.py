@@ -132,6 +132,16 @@ def dotted(path: tuple) -> str:
 _FAST_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+def safe_load(text: str) -> Any:
+    """yaml.safe_load with libyaml's parser when there is one (the same data, a tenth of the time)."""
+    return yaml.load(text, Loader=_FAST_LOADER)  # a SafeLoader, libyaml or Python
+
+
+def safe_dump_for_parsing(data: Any) -> str:
+    """YAML text of data that is only parsed again (never stored or shown): libyaml's emitter when there is one."""
+    return yaml.dump(data, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper), sort_keys=False)
+
+
 def _compose_and_construct(text: str, source: str, loader_class: type) -> tuple[Any, Any]:
     """The node tree (for the line numbers) and the data built from that same tree: one parse."""
     loader = loader_class(text)
