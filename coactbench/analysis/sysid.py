@@ -84,7 +84,7 @@ _GRID_POINTS_MAX = 101
 class DeviceClockRecord:
     """A record moved from its nominal ticks onto the device's own clock (`on_device_clock`)."""
 
-    u: np.ndarray  # the command in effect at each grid time (deg)
+    u: np.ndarray  # the held command's mean over each grid period, from its grid time (deg)
     y: np.ndarray  # the output at each grid time, interpolated between the device's readings (deg)
     rate: float  # device seconds per run second, from the schedule's envelope
     offset_s: float  # the device's time at the record's first tick (the envelope's)
@@ -92,6 +92,15 @@ class DeviceClockRecord:
     lag_p50_s: float  # how long after its tick (on the envelope) a reading was taken: median
     lag_p99_s: float  # and 99th percentile
     repeated: int  # readings the device timed at the same instant as the one before
+
+
+def _held_means(times: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """The mean over each [edges[i], edges[i + 1]) of the signal that holds values[j] from times[j] on
+    (and values[0] before times[0]): a held input whose switches fall between the grid's edges."""
+    held = np.concatenate(([0.0], np.cumsum(np.diff(times) * values[:-1])))  # its integral up to times[j]
+    j = np.clip(np.searchsorted(times, edges, side="right") - 1, 0, times.size - 1)
+    integral = held[j] + (edges - times[j]) * values[j]
+    return np.diff(integral) / np.diff(edges)
 
 
 def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample_period_s: float) -> DeviceClockRecord:
@@ -109,9 +118,12 @@ def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample
     start and near the end, gives the offset and the rate (device seconds per run second).
     The grid is a tick apart on that clock, shifted from the envelope by the median lag of the
     readings that brought a new command, so that the grid falls where the commands took
-    effect. u on the grid is the command of the last reading up to half a tick after the grid
-    time (each switch at the grid time nearest to it: exact on a board whose cycle is the
-    tick, as the emulator's); y is interpolated between the readings (Akima's cubic). A reading
+    effect. u on the grid is the held command's mean over each grid period: a switch the board
+    made between two grid times (a late tick's setpoint) becomes the mixed value whose held
+    output matches the switch to first order in the period (its area and so its centroid in time
+    are kept; the nearest grid time instead moved it by up to half a period, 2.5 ms at 200 Hz),
+    and a switch on a grid time, as on a board whose cycle is the tick, is exact; y is
+    interpolated between the readings (Akima's cubic). A reading
     timed at the same instant as the one before (the same board cycle) is dropped but for the
     last, whose command is the one in effect. A device time that goes back, or is not a
     number, is a ValueError.
@@ -144,8 +156,7 @@ def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample
     grid = offset + shift + k * period
     keep = np.append(step > 0, True)  # the last reading of each instant
     d_kept, u_kept, y_kept = d[keep], u[keep], y[keep]
-    at = np.searchsorted(d_kept, grid + 0.5 * period, side="right") - 1
-    u_grid = u_kept[np.maximum(at, 0)]  # before the first reading: the first command (the record starts at rest)
+    u_grid = _held_means(d_kept, u_kept, np.append(grid, grid[-1] + period))
     # Akima's piecewise cubic: the output is smooth between readings, and where a late tick left a
     # gap of a few ms a straight line cuts the corner of a transient (on a synthetic record with
     # 3 % of the ticks 1-3 ms late it left 0.03 ms of the delay's bias; Akima's, 0.005 ms)

@@ -223,6 +223,7 @@ class Mls(Kind):
         ts = 1.0 / float(model.sample_hz)
         span = excitation_span(run)
         u, y = s["command"][span], s["constraint"][span]
+        _check_mls_record(u, y, model.estimation_fraction)  # the record as commanded
         clock_notes, clock_warnings = [], []
         board_t = _usm_board_times(run)
         if board_t is not None:
@@ -240,7 +241,6 @@ class Mls(Kind):
                     f"their ticks; the command and the output are resampled onto the board's times"
                     + (f" ({timed.repeated} readings repeated a board cycle)" if timed.repeated else "")
                 )
-        _check_mls_record(u, y, model.estimation_fraction)
         est = estimate_tf(
             u,
             y,

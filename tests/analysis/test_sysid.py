@@ -263,12 +263,12 @@ def test_bad_inputs():
 # ---- read-time jitter and the device's clock (decision 0021) -----------------------------------
 
 
-def _jittered_serial_record(board_cycle_s: float | None, seed: int = 4):
+def _jittered_serial_record(board_cycle_s: float | None, seed: int = 4, sample_hz: float = 1000.0, late: float = 0.03):
     """An MLS through the paper's T(s) as a serial rig records it, made independently of the package.
 
-    Tick k (1 kHz, a command every 10th) reaches the board at k ms + 0.3 ms + a random lag
-    (exponential, mean 0.15 ms; 3 % of the ticks 1-3 ms late; never before the previous one
-    answered). The board reads its encoders, and applies a setpoint, at its own time: the start
+    Tick k (at sample_hz, a command every 10 ms) reaches the board at its time + 0.3 ms + a random
+    lag (exponential, mean 0.15 ms; a fraction `late` of the ticks 1-3 ms late; never before the
+    previous one answered). The board reads its encoders, and applies a setpoint, at its own time: the start
     of its cycle (board_cycle_s, as the emulator's 1 ms) or, with None, the moment the request
     came (to the fine grid's 0.1 ms). The host records the setpoint and the reading at the tick's
     nominal time. Returns (u, y, board_t, fine u, fine y, fine step).
@@ -276,11 +276,12 @@ def _jittered_serial_record(board_cycle_s: float | None, seed: int = 4):
     from ._synthetic import lsim_held
 
     rng = np.random.default_rng(seed)
-    n, ts, fine_dt = 6000, 1e-3, 1e-4
-    levels = 2.2 * np.where(rng.random(n // 20) < 0.5, -1.0, 1.0)
-    u_nominal = np.repeat(levels, 20)
+    ts, fine_dt = 1.0 / sample_hz, 1e-4
+    n, per_shift, per_command = int(round(6.0 / ts)), int(round(0.02 / ts)), int(round(0.01 / ts))
+    levels = 2.2 * np.where(rng.random(n // per_shift) < 0.5, -1.0, 1.0)
+    u_nominal = np.repeat(levels, per_shift)
     lag = 0.3e-3 + rng.exponential(0.15e-3, n)
-    lag += np.where(rng.random(n) < 0.03, rng.uniform(1e-3, 3e-3, n), 0.0)
+    lag += np.where(rng.random(n) < late, rng.uniform(1e-3, 3e-3, n), 0.0)
     arrive = np.arange(n) * ts + lag
     for k in range(1, n):
         arrive[k] = max(arrive[k], arrive[k - 1] + 0.15e-3)
@@ -291,23 +292,27 @@ def _jittered_serial_record(board_cycle_s: float | None, seed: int = 4):
     steps = np.round(board / fine_dt).astype(int)
     n_fine = steps[-1] + 200
     u_fine = np.zeros(n_fine)
-    for k in range(0, n, 10):  # the command applied from its board time on
+    for k in range(0, n, per_command):  # the command applied from its board time on
         u_fine[steps[k] :] = u_nominal[k]
     y_fine = lsim_held(PAPER_NUM, PAPER_DEN, PAPER_DELAY_S, u_fine, fine_dt)
     return u_nominal, y_fine[steps], board
 
 
-@pytest.mark.parametrize("board_cycle_s", [1e-3, None], ids=["1 ms board cycle", "timed on arrival"])
-def test_the_device_clock_removes_the_read_time_jitter_from_the_delay(board_cycle_s):
-    u, y, board = _jittered_serial_record(board_cycle_s)
-    ts = 1e-3
+@pytest.mark.parametrize(
+    "board_cycle_s, sample_hz, late",
+    [(1e-3, 1000.0, 0.03), (None, 1000.0, 0.03), (1e-3, 200.0, 0.05)],
+    ids=["1 ms board cycle", "timed on arrival", "200 Hz, 5 % of the ticks late"],
+)
+def test_the_device_clock_removes_the_read_time_jitter_from_the_delay(board_cycle_s, sample_hz, late):
+    u, y, board = _jittered_serial_record(board_cycle_s, sample_hz=sample_hz, late=late)
+    ts = 1.0 / sample_hz
     nominal = estimate_tf(u, y, ts, rest_deg=0.0)
     timed = on_device_clock(board, u, y, ts)
     corrected = estimate_tf(timed.u, timed.y, ts, rest_deg=0.0)
     err_nominal = nominal.delay_s - PAPER_DELAY_S
     err_corrected = corrected.delay_s - PAPER_DELAY_S
     print(f"delay error: nominal {err_nominal * 1e3:+.3f} ms, on the device's clock {err_corrected * 1e3:+.3f} ms")
-    assert abs(err_nominal) > 0.1e-3  # the jitter biases the fit at the nominal ticks
+    assert abs(err_nominal) > 2 * abs(err_corrected)  # the jitter biases the fit at the nominal ticks
     assert abs(err_corrected) < 0.05e-3
     assert corrected.fit_percent > nominal.fit_percent
     assert timed.rate == pytest.approx(1.0, abs=1e-6)

@@ -83,13 +83,13 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
         # emulator serves it (its world moves in 1 ms steps), and a late tick's setpoint takes effect
         # late: at the nominal tick times the response looked earlier (6.2-6.9 ms against 7.0 ms
         # direct). The analysis places readings and setpoints at the board's time (usm_board_t,
-        # decision 0021): measured within 0.015 ms of the direct sim at 200 Hz, 0.085 ms at 1 kHz on
-        # a busy machine; 0.3 ms leaves a shared machine its margin.
+        # decision 0021): measured within 0.005 ms of the direct sim at 200 Hz (idle, and with a core
+        # kept busy), 0.041 ms at 1 kHz on a busy machine; 0.3 ms leaves a shared machine its margin.
         print(f"mls delay_s: serial {got['delay_s'].value:.5g}, direct {want['delay_s'].value:.5g}")
         assert got["delay_s"].value == pytest.approx(want["delay_s"].value, abs=0.0003)
         assert any("timed by the USM board's clock" in note for note in analyze_run(serial).notes)
         # what the board's clock cannot mend (readings missing where ticks were late, interpolated)
-        # keeps the fit below the direct sim's 99.7 %: 98.5-99.1 % measured (90-95 % before it)
+        # keeps the fit below the direct sim's 99.7 %: 98.5-99.3 % measured (90-95 % before it)
         print(f"mls fit_percent: serial {got['fit_percent'].value:.4g}, direct {want['fit_percent'].value:.4g}")
         assert got["fit_percent"].value >= 90.0
     assert emu.saw_disable
