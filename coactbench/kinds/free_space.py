@@ -243,7 +243,7 @@ class RandomMotionHand(Hand):
         # starts it from home at rest
         pos = np.sin(arg) @ weights
         vel = (np.cos(arg) * w) @ weights
-        fade_s = min(2.0, protocol.duration_s / 4)
+        fade_s = max(min(2.0, protocol.duration_s / 4), self.step_s)  # a motion of 1e-300 s still fades over a step
         x = np.clip(tau / fade_s, 0, 1)
         env = 0.5 - 0.5 * np.cos(math.pi * x)
         denv = np.where(x < 1, 0.5 * math.pi / fade_s * np.sin(math.pi * x), 0.0)
