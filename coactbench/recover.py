@@ -23,7 +23,7 @@ import h5py
 import numpy as np
 
 from .errors import InputError
-from .storage import CHANNELS, FORMAT_VERSION, RunData, file_sha256, read_run, utc_now
+from .storage import CHANNELS, FORMAT_VERSION, STAMP_CHANNELS, RunData, file_sha256, read_run, utc_now
 from .storage.layout import EVENT_FINAL, EVENTS_UNITS, channel_attrs
 from .storage.writer import add_nexus_entry, values_json
 
@@ -98,7 +98,9 @@ def _write_copy(run: RunData, path: Path, source_name: str, source_sha: str) -> 
         samples.attrs.update(
             {"NX_class": "NXdata", "signal": "constraint", "axes": "t", "auxiliary_signals": ["command", "link"]}
         )
-        for name, dtype, _shape, unit in CHANNELS:
+        # the devices' clocks (layout.STAMP_CHANNELS) of a serial run, when it recorded them
+        stamps = tuple(c for c in STAMP_CHANNELS if c[0] in run.samples)
+        for name, dtype, _shape, unit in CHANNELS + stamps:
             ds = samples.create_dataset(
                 name, data=np.ascontiguousarray(run.samples[name], dtype=dtype), maxshape=(None, *_shape)
             )

@@ -108,3 +108,28 @@ def test_a_closed_run_is_refused_and_nothing_written(example_run, tmp_path, caps
 def test_a_missing_file_is_refused(tmp_path, capsys):
     assert main(["recover", str(tmp_path / "nope.h5")]) == 2
     assert "nope.h5: no such file" in capsys.readouterr().err
+
+
+def test_the_recovered_copy_keeps_the_device_clocks_of_a_serial_run(tmp_path, capsys):
+    """A killed run that recorded the devices' clocks (a serial run: usm_board_t, force_frame) is copied
+    with them (layout.STAMP_CHANNELS), not only with the core channels."""
+    out = tmp_path / "killed.h5"
+    script = (
+        "import os, random, sys\n"
+        "from pathlib import Path\n"
+        "from tests.storage.test_sliced_flush import _feed, _writer\n"
+        "w = _writer(Path(sys.argv[1]), chunk_rows=200, stamps=True)\n"
+        "_feed(w, 1000, random.Random(0))\n"
+        "w.flush()\n"
+        "os._exit(0)  # killed: the file is never closed\n"
+    )
+    repo = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, "-c", script, str(out)], check=True, cwd=repo, timeout=60)
+    killed = read_run(out)
+    assert killed.interrupted and killed.n == 1000
+    assert main(["recover", str(out)]) == 0
+    copy = read_run(tmp_path / "killed.recovered.h5")
+    assert copy.n == killed.n
+    for name in ("usm_board_t", "force_frame"):
+        np.testing.assert_array_equal(copy.samples[name], killed.samples[name])
+        assert copy.units[name] == killed.units[name]

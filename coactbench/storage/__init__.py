@@ -33,6 +33,7 @@ from .layout import (
     MODE_CONSTRAINED,
     MODE_EXCITATION,
     MODE_FREE,
+    STAMP_CHANNELS,
     STATUSES,
 )
 from .reader import Event, RunData, derive_v1_event, open_run_file, read_run, samples_sha256, timing_stats
@@ -47,6 +48,7 @@ __all__ = [
     "MODE_CONSTRAINED",
     "MODE_EXCITATION",
     "MODE_FREE",
+    "STAMP_CHANNELS",
     "STATUSES",
     "Event",
     "RecorderError",
