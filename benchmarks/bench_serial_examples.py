@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -24,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _emulator import emulator
 
 REPO = Path(__file__).resolve().parents[1]
 COMPARED = {
@@ -33,40 +33,6 @@ COMPARED = {
     "sweep": ("clearance_slope", "r_squared", "collision_amplitude_deg"),
     "wall": ("zero_penetration_force_n", "stiffness_resolution_bound_n_per_mm", "contact_link_deg"),
 }
-
-
-def _serve(protocol: Path, rig_path: Path) -> subprocess.Popen:
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "coactbench.cli",
-            "sim",
-            "serve",
-            "--protocol",
-            str(protocol),
-            "--write-rig",
-            str(rig_path),
-            "-q",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 60
-    while not rig_path.exists():
-        if proc.poll() is not None or time.monotonic() > deadline:
-            raise SystemExit(f"sim serve did not start: {proc.communicate()}")
-        time.sleep(0.05)
-    return proc
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
 
 
 def main() -> None:
@@ -88,8 +54,7 @@ def main() -> None:
         for name in args.only.split(","):
             protocol = REPO / "protocols" / f"{name}.yaml"
             rig_path = tmp / f"{name}-rig.yaml"
-            serve = _serve(protocol, rig_path)
-            try:
+            with emulator(rig_path, "--protocol", str(protocol)):
                 out = tmp / f"{name}-serial.h5"
                 t0 = time.perf_counter()
                 proc = subprocess.run(
@@ -111,8 +76,6 @@ def main() -> None:
                     text=True,
                 )
                 wall_s = time.perf_counter() - t0
-            finally:
-                _stop(serve)
             if proc.returncode != 0 or not out.exists():
                 print(f"{name}: the serial run failed (exit {proc.returncode}): {proc.stderr.strip()}")
                 continue

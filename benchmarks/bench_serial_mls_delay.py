@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from _emulator import emulator
 
 REPO = Path(__file__).resolve().parents[1]
 PROTOCOL = REPO / "protocols" / "mls.yaml"
@@ -32,31 +31,13 @@ PROTOCOL = REPO / "protocols" / "mls.yaml"
 
 def _serial_run(rig_name: str, out: Path, tmp: Path) -> subprocess.CompletedProcess:
     rig_path = tmp / f"{out.stem}-rig.yaml"
-    serve = subprocess.Popen(
-        [sys.executable, "-m", "coactbench.cli", "sim", "serve", "--rig", rig_name, "--protocol", str(PROTOCOL)]
-        + ["--write-rig", str(rig_path), "-q"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 60
-        while not rig_path.exists():
-            if serve.poll() is not None or time.monotonic() > deadline:
-                raise SystemExit(f"sim serve did not start: {serve.communicate()}")
-            time.sleep(0.05)
+    with emulator(rig_path, "--rig", rig_name, "--protocol", str(PROTOCOL)):
         return subprocess.run(
             [sys.executable, "-m", "coactbench.cli", "run", str(PROTOCOL), "--rig", str(rig_path)]
             + ["--device", "serial", "-o", str(out), "-q"],
             capture_output=True,
             text=True,
         )
-    finally:
-        serve.send_signal(signal.SIGINT)
-        try:
-            serve.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            serve.kill()
 
 
 def main() -> None:

@@ -23,14 +23,12 @@ from __future__ import annotations
 import argparse
 import itertools
 import os
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from _emulator import emulator
 
 STEP = """\
 kind: step
@@ -106,18 +104,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         rig_path = tmp / "emulator-rig.yaml"
-        serve = subprocess.Popen(
-            [sys.executable, "-m", "coactbench.cli", "sim", "serve", "--write-rig", str(rig_path), "-q"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            deadline = time.monotonic() + 60
-            while not rig_path.exists():
-                if serve.poll() is not None or time.monotonic() > deadline:
-                    raise SystemExit(f"sim serve did not start: {serve.communicate()}")
-                time.sleep(0.05)
+        with emulator(rig_path):
             rig = load_rig(rig_path)
             print(
                 f"serial timing over ptys ({os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}); "
@@ -175,12 +162,6 @@ def main() -> None:
                     f"{after.size:4d}, {np.percentile(after, 50) if after.size else 0:.3f}, "
                     f"{after.max() if after.size else 0:.3f} ms"
                 )
-        finally:
-            serve.send_signal(signal.SIGINT)
-            try:
-                serve.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                serve.kill()
 
 
 if __name__ == "__main__":

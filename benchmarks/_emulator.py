@@ -1,0 +1,36 @@
+"""The pty emulator (`coactbench sim serve`) as its own process, for the benchmarks over serial: started,
+waited for until it has written the rig file that names its ports, and stopped with Ctrl-C."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+
+@contextmanager
+def emulator(rig_path: Path, *options: str) -> Iterator[subprocess.Popen]:
+    """`coactbench sim serve OPTIONS --write-rig RIG_PATH -q` while the block runs; rig_path exists inside it."""
+    serve = subprocess.Popen(
+        [sys.executable, "-m", "coactbench.cli", "sim", "serve", *options, "--write-rig", str(rig_path), "-q"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not rig_path.exists():
+            if serve.poll() is not None or time.monotonic() > deadline:
+                raise SystemExit(f"sim serve did not start: {serve.communicate()}")
+            time.sleep(0.05)
+        yield serve
+    finally:
+        serve.send_signal(signal.SIGINT)
+        try:
+            serve.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            serve.kill()
