@@ -120,22 +120,43 @@ def backdrive_analysis(
         min_speed_m_per_s = _speed_floor(window, polyorder, dt, count_m)
     use = clear & (np.abs(v) >= min_speed_m_per_s) & ~_near_reversals(v, window)
     fit = _friction_regression(v, a, force_fit, use, window, min_speed_m_per_s, warnings)
+    raw_max = float(np.max(np.abs(force[mask])))
+    n_regression = int(np.count_nonzero(use))
+    smoothing_s, regression_s = stats_window * dt, window * dt
+    return _analysis(
+        magnitude, raw_max, fit, mask, n_regression, min_speed_m_per_s, smoothing_s, regression_s, speed_max, warnings
+    )
+
+
+def _analysis(
+    magnitude: np.ndarray,
+    raw_max_n: float,
+    fit: _FrictionFit,
+    mask: np.ndarray,
+    n_regression: int,
+    min_speed_m_per_s: float,
+    smoothing_window_s: float,
+    regression_window_s: float,
+    speed_max_m_per_s: float,
+    warnings: list[str],
+) -> BackdriveAnalysis:
+    """The result from the smoothed |F| over free space, the friction fit and what they were taken over."""
     return BackdriveAnalysis(
         force_max_n=float(np.max(magnitude)),
         force_rms_n=float(np.sqrt(np.mean(magnitude**2))),
         force_p95_n=float(np.percentile(magnitude, 95)),
-        force_max_raw_n=float(np.max(np.abs(force[mask]))),
+        force_max_raw_n=raw_max_n,
         coulomb_friction_n=fit.fc,
         viscous_damping_n_s_per_m=fit.b,
         apparent_mass_kg=fit.m,
         ci95=fit.ci95,
         r_squared=fit.r2,
         n_samples=int(np.count_nonzero(mask)),
-        n_regression_samples=int(np.count_nonzero(use)),
+        n_regression_samples=n_regression,
         min_speed_m_per_s=float(min_speed_m_per_s),
-        smoothing_window_s=stats_window * dt,
-        regression_window_s=window * dt,
-        speed_max_m_per_s=speed_max,
+        smoothing_window_s=smoothing_window_s,
+        regression_window_s=regression_window_s,
+        speed_max_m_per_s=speed_max_m_per_s,
         warnings=tuple(warnings),
     )
 
@@ -526,23 +547,8 @@ def backdrive_analysis_in_blocks(
         target.add(f)
         accel.add(acc)
     fit = _friction_from_r(r_factor, target, accel, window, min_speed_m_per_s, warnings)
-    return BackdriveAnalysis(
-        force_max_n=float(np.max(magnitude)),
-        force_rms_n=float(np.sqrt(np.mean(magnitude**2))),
-        force_p95_n=float(np.percentile(magnitude, 95)),
-        force_max_raw_n=raw_max,
-        coulomb_friction_n=fit.fc,
-        viscous_damping_n_s_per_m=fit.b,
-        apparent_mass_kg=fit.m,
-        ci95=fit.ci95,
-        r_squared=fit.r2,
-        n_samples=int(np.count_nonzero(mask)),
-        n_regression_samples=target.n,
-        min_speed_m_per_s=float(min_speed_m_per_s),
-        smoothing_window_s=stats_window * dt,
-        regression_window_s=window * dt,
-        speed_max_m_per_s=speed_max,
-        warnings=tuple(warnings),
+    return _analysis(
+        magnitude, raw_max, fit, mask, target.n, min_speed_m_per_s, stats_window * dt, window * dt, speed_max, warnings
     )
 
 
