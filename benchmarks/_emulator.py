@@ -1,5 +1,6 @@
 """The pty emulator (`coactbench sim serve`) as its own process, for the benchmarks over serial: started,
-waited for until it has written the rig file that names its ports, and stopped with Ctrl-C."""
+waited for until it has written the rig file that names its ports, and stopped with Ctrl-C; and the
+direct run the serial one is compared with."""
 
 from __future__ import annotations
 
@@ -34,3 +35,15 @@ def emulator(rig_path: Path, *options: str) -> Iterator[subprocess.Popen]:
             serve.wait(timeout=10)
         except subprocess.TimeoutExpired:
             serve.kill()
+
+
+def run_direct(rig, loaded, path: Path) -> Path:
+    """The protocol on the simulated rig directly, with the hand and the seed `sim serve` gives its board."""
+    from coactbench.devices.sim.devices import build_sim_rig
+    from coactbench.kinds import make_hand
+    from coactbench.runner import run_protocol
+
+    seed = rig.config.sim.seed
+    devices = build_sim_rig(rig.config, make_hand(loaded.model, rig.config, seed), seed)
+    run_protocol(loaded, rig, devices, path, seed=seed)
+    return path

@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _emulator import emulator
+from _emulator import emulator, run_direct
 
 REPO = Path(__file__).resolve().parents[1]
 COMPARED = {
@@ -41,11 +41,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from coactbench.analyze import analyze_run
-    from coactbench.devices.sim.devices import build_sim_rig
-    from coactbench.kinds import make_hand
     from coactbench.protocol import load_protocol
     from coactbench.rig import load_rig
-    from coactbench.runner import run_protocol
     from coactbench.storage import read_run
 
     print(f"examples over serial at their own sample rate ({os.cpu_count()} cores, load {os.getloadavg()[0]:.2f})")
@@ -82,15 +79,7 @@ def main() -> None:
             serial = read_run(out, with_truth=False)
             rig = load_rig()  # the rig `sim serve` serves by default
             loaded = load_protocol(protocol, rig.config)
-            direct_path = tmp / f"{name}-direct.h5"
-            seed = rig.config.sim.seed
-            run_protocol(
-                loaded,
-                rig,
-                build_sim_rig(rig.config, make_hand(loaded.model, rig.config, seed), seed),
-                direct_path,
-                seed=seed,
-            )
+            direct_path = run_direct(rig, loaded, tmp / f"{name}-direct.h5")
             got = analyze_run(serial).results
             want = analyze_run(read_run(direct_path, with_truth=False)).results
             late_ms = serial.samples["tick_late"] * 1000

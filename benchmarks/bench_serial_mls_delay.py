@@ -23,7 +23,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from _emulator import emulator
+from _emulator import emulator, run_direct
 
 REPO = Path(__file__).resolve().parents[1]
 PROTOCOL = REPO / "protocols" / "mls.yaml"
@@ -47,11 +47,8 @@ def main() -> None:
     args = parser.parse_args()
 
     from coactbench.analyze import analyze_run
-    from coactbench.devices.sim.devices import build_sim_rig
-    from coactbench.kinds import make_hand
     from coactbench.protocol import load_protocol
     from coactbench.rig import load_rig
-    from coactbench.runner import run_protocol
     from coactbench.storage import read_run
 
     def delay_and_fit(run) -> tuple[float, float]:
@@ -67,15 +64,7 @@ def main() -> None:
         for rig_name in args.rigs.split(","):
             rig = load_rig(rig_name)
             loaded = load_protocol(PROTOCOL, rig.config)
-            seed = rig.config.sim.seed
-            direct_path = tmp / f"{rig_name}-direct.h5"
-            run_protocol(
-                loaded,
-                rig,
-                build_sim_rig(rig.config, make_hand(loaded.model, rig.config, seed), seed),
-                direct_path,
-                seed=seed,
-            )
+            direct_path = run_direct(rig, loaded, tmp / f"{rig_name}-direct.h5")
             direct_ms, direct_fit = delay_and_fit(read_run(direct_path, with_truth=False))
             plant_ms = rig.config.sim.plant.delay_s * 1e3
             print(
