@@ -483,7 +483,8 @@ class _RunLoop:
         link, force = d.link_encoder.read_deg(), d.force_sensor.read_n()
         constraint = fb.usm_deg
         sample_hz, spc, n_ticks = p.sample_hz, p.samples_per_command, self.schedule.n_ticks
-        append, update, quiet = self.writer.append, self.controller.update, self.supervisor.quiet
+        writer = self.writer
+        append_rows, update, quiet = writer.append_rows, self.controller.update, self.supervisor.quiet
         wait_until = d.clock.wait_until
         detector = self.contact
         for k0 in range(0, n_ticks, spc):
@@ -503,21 +504,22 @@ class _RunLoop:
                 and quiet(lnk_l, usm_l, setpoint, force_l, b.enabled, late)
                 and (detector is None or not _contact_may_change(detector, lnk_l, usm_l))
             )
-            truth_l = b.truth if b.truth is not None else [None] * n
             j = 0
             try:
-                if calm:
-                    for j in range(n):
-                        append(
-                            ts[j], setpoint, usm_l[j], lnk_l[j], force_l[j], mode, late if j == 0 else 0.0, truth_l[j]
-                        )
+                # a block that fills the writer's chunk goes row by row: its flush (and a failed write)
+                # then falls on the row where the per-tick loop's falls
+                if calm and n < writer.rows_to_chunk:
+                    # a write that fails (a flush due by wall time) stops the run at the block's last tick
+                    j = n - 1
                     self.t, self.last_constraint, self._slip_flag = ts[-1], usm_l[-1], False
+                    append_rows(ts, setpoint, usm_l, lnk_l, force_l, mode, late, b.truth)
                     if self.progress is not None and ts[-1] >= self._next_progress:
-                        for j in range(n):
-                            if ts[j] >= self._next_progress:
-                                self.progress(ts[j], lnk_l[j], force_l[j][self.axis])
-                                self._next_progress = ts[j] + self.progress_every_s
+                        for i in range(n):  # not j: every row of the block is recorded by now
+                            if ts[i] >= self._next_progress:
+                                self.progress(ts[i], lnk_l[i], force_l[i][self.axis])
+                                self._next_progress = ts[i] + self.progress_every_s
                 else:
+                    truth_l = b.truth if b.truth is not None else [None] * n
                     for j in range(n):
                         self.t = ts[j]
                         feedback = UsmFeedback(ts[j], usm_l[j], lnk_l[j], b.enabled, False, b.slip[j], False)

@@ -101,3 +101,39 @@ def test_a_limit_inside_a_block_stops_both_loops_at_the_same_tick(tmp_path, buil
     assert world_block.steps == world_tick.steps
     assert world_block.link_rad == pytest.approx(world_tick.link_rad, abs=TRUTH_TOL)
     assert world_block._noise_i == world_tick._noise_i
+
+
+@pytest.mark.parametrize("stamps", [False, True])
+def test_a_block_of_rows_writes_what_its_rows_one_by_one_write(tmp_path, stamps):
+    """RunWriter.append_rows (the calm blocks' rows) against append row by row, across chunk flushes."""
+    from coactbench.storage import RunWriter
+
+    truth_names = {"a": "deg", "b": "N"}
+    rng = np.random.default_rng(5)
+    paths = []
+    for by_block in (False, True):
+        path = tmp_path / f"{'block' if by_block else 'row'}-{stamps}.h5"
+        w = RunWriter(
+            path, attrs={}, protocol_yaml="", rig_yaml="", truth_names=truth_names, chunk_rows=64, stamps=stamps
+        )
+        rng = np.random.default_rng(5)
+        for k0 in range(0, 300, 10):
+            t = [k / 1000 for k in range(k0, k0 + 10)]
+            cons, link = rng.normal(size=10).tolist(), rng.normal(size=10).tolist()
+            force = [tuple(f) for f in rng.normal(size=(10, 3)).tolist()]
+            truth = [tuple(v) for v in rng.normal(size=(10, 2)).tolist()]
+            late = float(rng.uniform())
+            if by_block:
+                w.append_rows(t, 0.5 * k0, cons, link, force, k0 % 3, late, truth)
+            else:
+                for j in range(10):
+                    w.append(t[j], 0.5 * k0, cons[j], link[j], force[j], k0 % 3, late if j == 0 else 0.0, truth[j])
+        w.close("complete")
+        paths.append(path)
+    p_row, p_block = paths
+    with h5py.File(p_row, "r") as f_row, h5py.File(p_block, "r") as f_block:
+        assert f_block.attrs["samples_sha256"] == f_row.attrs["samples_sha256"]
+    a, b = _datasets(p_row), _datasets(p_block)
+    assert a.keys() == b.keys() and len(a["samples/t"]) == 300
+    for name in a:
+        np.testing.assert_array_equal(b[name], a[name], err_msg=name)

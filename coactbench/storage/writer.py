@@ -350,6 +350,55 @@ class RunWriter:
             else:
                 self.flush()
 
+    def append_rows(
+        self,
+        t: list[float],
+        command: float,
+        constraint: list[float],
+        link: list[float],
+        force: list[tuple[float, float, float]],
+        mode: int,
+        first_tick_late: float,
+        truth: list[tuple[float, ...]] | None = None,
+    ) -> None:
+        """The rows of a command period at once, as append gives them row by row: one command and
+        mode over them, the first row late by first_tick_late and the rest on time (the block-stepped
+        simulated loop, decision 0019). The same buffer, so the same flushes and crash guarantees;
+        a due flush is taken after the whole block (at most a block more than `chunk` rows)."""
+        n = len(t)
+        if not n:
+            return
+        late = [first_tick_late] + [0.0] * (n - 1)
+        if self.stamps:  # a block source has no device clocks: recorded as absent
+            self.rows.extend(
+                [
+                    (ti, command, c, lk, f[0], f[1], f[2], mode, lt, math.nan, -1)
+                    for ti, c, lk, f, lt in zip(t, constraint, link, force, late)
+                ]
+            )
+        else:
+            self.rows.extend(
+                [
+                    (ti, command, c, lk, f[0], f[1], f[2], mode, lt)
+                    for ti, c, lk, f, lt in zip(t, constraint, link, force, late)
+                ]
+            )
+        if truth is not None and self.truth_names:
+            self.truth_rows.extend(truth)
+        now = time.monotonic()
+        if self._flushing is not None and now - self._batch_at >= SLICE_LAG_S:
+            self._finish_slices()
+        if len(self.rows) >= self.chunk or now - self._last_flush >= self.flush_s:
+            if self.sliced:
+                self._start_slices(now)
+            else:
+                self.flush()
+
+    @property
+    def rows_to_chunk(self) -> int:
+        """How many more rows the buffer takes before it holds a chunk and append flushes it."""
+        return self.chunk - len(self.rows)
+
     @property
     def flushing(self) -> bool:
         """A sliced flush is under way: flush_step has work to do."""
