@@ -498,3 +498,141 @@ def point_verdict(
     gain = 1.0 if stick is None else equivalent_rotor_gain(loop, hand, stiffness_n_per_mm, damping_n_s_per_m, stick)[0]
     poles = closed_loop_poles(loop, hand, stiffness_n_per_mm, damping_n_s_per_m, rotor_gain=gain)
     return poles_verdict(poles, loop.command_period_s)
+
+
+# ---- the oscillation outside the boundary (a limit cycle, stepped in time) ------------------------
+@dataclass(frozen=True)
+class ContactLimits:
+    """What bounds an unstable point's oscillation once it has grown (decision 0013), at the tip.
+
+    Growing, the oscillation soon pulls the link off the wall every cycle (the contact pushes,
+    never pulls), and the USM's speed falls with the load it drives against and tops out; past
+    its holding force the constraint is back-driven. The link's dry friction brakes the bounce.
+    """
+
+    coulomb_n: float  # the link's dry friction
+    holding_n: float  # the contact force past which the constraint slips (inf: never)
+    speed_limit_m_per_s: float  # the rotor's top speed (inf: none)
+    stall_n: float  # the load at which the rotor's speed against it falls to 0 (inf: none)
+
+
+@dataclass(frozen=True)
+class Press:
+    """The operator's press from the contact on: the force ramp and the force held."""
+
+    force_n: float
+    ramp_n_per_s: float
+
+
+@dataclass(frozen=True)
+class LimitCycle:
+    frequency_hz: float | None  # the force's dominant frequency over the window (None: no peak in the band)
+    amplitude_n: float  # sqrt(2)·rms of the force in the band, over the same window
+
+
+def limit_cycle(
+    loop: LoopModel,
+    hand: HandModel,
+    stiffness_n_per_mm: float,
+    damping_n_s_per_m: float,
+    press: Press,
+    limits: ContactLimits,
+    stick: StickSlip | None,
+    *,
+    sample_hz: float,
+    band_hz: tuple[float, float],
+    window_s: tuple[float, float],
+    step_s: float = 1e-4,
+) -> LimitCycle:
+    """The model's own oscillation at one point: the wall's loop stepped in time from the contact on.
+
+    The loop of `closed_loop_poles` (the admittance law at the command period reading the force
+    one sample old, its setpoint held and delayed into the USM's T(s), the rotor, the contact, the
+    link with the hand's mass, spring and damper), with what the poles leave out: the one-sided
+    contact, the rotor's stick-slip (`stick`), its speed-torque line and top speed, the holding
+    force, the link's dry friction (`limits`). The operator presses as the simulated hand does: it
+    pushes from beyond the contact by the force over the grip's and the wall's stiffness in series.
+    Semi-implicit Euler at step_s (the contact's period is ~20 steps); the force is read at
+    sample_hz and its frequency taken over window_s (from the contact) as the measurement takes it.
+    Outside the boundary the poles give the growth while the contact holds; this gives the
+    frequency the rig settles into once the contact no longer holds.
+    """
+    num = np.asarray(loop.plant_num, float) / loop.plant_den[0]
+    den = np.asarray(loop.plant_den, float) / loop.plant_den[0]
+    n = den.size - 1
+    num = np.concatenate((np.zeros(n + 1 - num.size), num))[1:]
+    a_p = np.zeros((n, n))
+    a_p[0, :] = -den[1:]
+    a_p[1:, :-1] = np.eye(n - 1)
+    b_p = np.zeros(n)
+    b_p[0] = 1.0
+    phi_np, gamma_np = lti.zoh(a_p, b_p, step_s)
+    phi, gamma, c_out = phi_np.tolist(), gamma_np.tolist(), num.tolist()
+
+    m = loop.link_mass_kg + hand.mass_kg
+    k_h, b_h = hand.stiffness_n_per_mm * 1000.0, hand.damping_n_s_per_m
+    k_c, b_c, b_v = loop.contact_stiffness_n_per_m, loop.contact_damping_n_s_per_m, loop.viscous_n_s_per_m
+    k_w, b_per_t = stiffness_n_per_mm * 1000.0, damping_n_s_per_m / loop.command_period_s
+    per_command = max(1, round(loop.command_period_s / step_s))
+    per_sample = max(1, round(1.0 / (sample_hz * step_s)))
+    read_lag = round(loop.measurement_delay_s / step_s)
+    delay = [0.0] * (round(loop.plant_delay_s / step_s) + 1)  # the setpoint's way into the USM
+    compliance_m_per_n = 1.0 / k_h + 1.0 / k_w
+    push_s = press.force_n / press.ramp_n_per_s
+    n_steps = int(math.ceil(window_s[1] / step_s)) + 1
+    friction_dv = limits.coulomb_n / m * step_s
+
+    if stick is not None:
+        rotor = stick.rotor
+        up, down = 1.0 + rotor.direction_gain, 1.0 - rotor.direction_gain
+        inv_tau = 1.0 / rotor.loop_time_constant_s
+        breakaway, dead = rotor.stiction_m * inv_tau, rotor.dead_band_m * inv_tau
+    x = [0.0] * n
+    y = v = r = slip = y_ref = law_x = setpoint = load = 0.0
+    stuck = True
+    force = [0.0] * n_steps
+    for i in range(n_steps):
+        t = i * step_s
+        if t < push_s:
+            f_hand, rate = press.ramp_n_per_s * t, press.ramp_n_per_s
+        else:
+            f_hand, rate = press.force_n, 0.0
+        f = k_h * (f_hand * compliance_m_per_n - y) + b_h * (rate * compliance_m_per_n - v)
+        force[i] = f
+        if i % per_command == 0:
+            law_x = max((b_per_t * law_x + force[max(i - read_lag, 0)]) / (k_w + b_per_t), 0.0)
+            setpoint = law_x
+        delay.append(setpoint)
+        u = delay.pop(0)
+        x = [sum(p * xk for p, xk in zip(row, x)) + g * u for row, g in zip(phi, gamma)]
+        y_new = sum(ck * xk for ck, xk in zip(c_out, x))
+        if stick is None:  # the rotor follows its driver (and wins back at once what its limits cost it)
+            speed = (y_new - r) / step_s
+        else:
+            v_ref = (y_new - y_ref) / step_s
+            demand = v_ref * (up if v_ref > 0.0 else down) + (y_ref - r) * inv_tau
+            if stuck and abs(demand) <= breakaway:
+                speed = 0.0
+            else:
+                magnitude = abs(demand) - dead
+                stuck = magnitude <= 0.0
+                speed = 0.0 if stuck else math.copysign(magnitude, demand)
+        if speed * load < 0.0:  # the load opposes the motion: the speed-torque line droops
+            speed *= max(0.0, 1.0 - abs(load) / limits.stall_n)
+        speed = min(max(speed, -limits.speed_limit_m_per_s), limits.speed_limit_m_per_s)
+        r += speed * step_s
+        y_ref = y_new
+        overlap = y - (r + slip)
+        f_contact = max(0.0, k_c * overlap + b_c * (v - speed)) if overlap > 0.0 else 0.0
+        if f_contact > limits.holding_n:  # the constraint is back-driven: the force stays at the holding force
+            slip += (f_contact - limits.holding_n) / k_c
+            f_contact = limits.holding_n
+        load = f_contact
+        # the dry friction as an impulse per step: it stops the link rather than turn it round
+        v += (f - b_v * v - f_contact) / m * step_s
+        v = v - friction_dv if v > friction_dv else v + friction_dv if v < -friction_dv else 0.0
+        y += v * step_s
+    sampled = np.asarray(force[::per_sample])
+    lo, hi = (round(w * sample_hz) for w in window_s)
+    window = sampled[lo:hi]
+    return LimitCycle(dominant_frequency_hz(window, sample_hz, band_hz), _amplitude(window, sample_hz, band_hz))

@@ -280,8 +280,12 @@ def _print_sweep(results: dict) -> None:
 
     rows = (results.get("boundary") or {}).get("value") or []
     table = Table(title="Z-width boundary: min stable K (N/mm)")
-    for col in ("grip", "B (N·s/m)", "measured", "predicted", "agreement", "f measured (Hz)", "f predicted (Hz)"):
+    for col in ("grip", "B (N·s/m)", "measured", "predicted", "agreement", "f measured (Hz)", "f poles (Hz)"):
         table.add_column(col)
+    # the oscillation well outside: the rig's, the model's limit cycle, and the poles' (while the contact holds)
+    outside = Table(title="Well outside the boundary (each row's softest K): the oscillation (Hz)")
+    for col in ("grip", "B (N·s/m)", "K (N/mm)", "measured", "model's limit cycle", "agreement", "poles"):
+        outside.add_column(col)
 
     def num(v, fmt="{:.3g}"):
         return "-" if v is None else fmt.format(v)
@@ -296,7 +300,17 @@ def _print_sweep(results: dict) -> None:
             num(r["measured_frequency_hz"]),
             num(r["predicted_frequency_hz"]),
         )
+        outside.add_row(
+            r["grip"],
+            num(r["damping_n_s_per_m"]),
+            num(r.get("outside_k_n_per_mm")),
+            num(r.get("outside_measured_frequency_hz")),
+            num(r.get("outside_predicted_frequency_hz")),
+            num(r.get("outside_frequency_agreement_percent"), "{:+.1f} %"),
+            num(r.get("outside_poles_frequency_hz")),
+        )
     console.print(table)
+    console.print(outside)
 
 
 def _brief_operator(p, duration_s: float, devices, err: Console) -> None:

@@ -235,6 +235,11 @@ SWEEP_RESULTS = (
     ResultSpec("largest_stable_k_n_per_mm", "N/mm", "the stiffest admittance wall rendered stably"),
     ResultSpec("boundary_frequency_hz", "Hz", "the oscillation at the measured boundary (median over B, grips)"),
     ResultSpec("boundary_agreement_percent", "%", "the largest |measured - predicted| / predicted K_min"),
+    ResultSpec(
+        "outside_frequency_agreement_percent",
+        "%",
+        "the largest |measured - model's limit cycle| / model's, at each row's softest K (farthest outside)",
+    ),
     ResultSpec("rigid_stable", "", "the rigid wall (constraint held still) stable with every grip", limitable=False),
     ResultSpec("rigid_passive", "", "and passive", limitable=False),
 )
@@ -290,6 +295,12 @@ def _window(run: Any, model: ZWidthProtocol, rig: Any) -> _Window:
     return _Window(c, slice(min(start, n), min(end, n)), slice(min(hold, n), min(end, n)))
 
 
+def frequency_band(model: ZWidthProtocol) -> tuple[float, float]:
+    """The oscillation's band (Hz): above the operator's own motion, up to just past the command loop's
+    Nyquist frequency (the loop's poles lie below it; the stiff contact's ringing above)."""
+    return (model.criteria.min_frequency_hz, 0.55 * model.command_hz)
+
+
 def analyze_point(run: Any, model: ZWidthProtocol, rig: Any) -> Analyzed:
     from ..analysis.zwidth import oscillation, passivity_observer
 
@@ -297,9 +308,9 @@ def analyze_point(run: Any, model: ZWidthProtocol, rig: Any) -> Analyzed:
     force = model.sign * s["force"][:, rig.force_sensor.axis_index]
     pos_mm = model.sign * np.radians(s["link"]) * rig.geometry.link_radius_m * 1000.0
     w = _window(run, model, rig)
-    band = (crit.min_frequency_hz, 0.55 * model.command_hz)  # the loop's poles lie below its Nyquist frequency
-    # the frequency from the oscillation's onset: once it grows past the USM's holding torque, slips and
-    # lost contacts bound it and slow it (decision 0013), and the linear model no longer describes it
+    band = frequency_band(model)
+    # the frequency over the contact's first ONSET_S: the oscillation as it sets in, before the operator
+    # lets go (decision 0013: lost contacts and the USM's limits bound it within a cycle or two)
     onset = force[w.pressed.start : min(w.pressed.start + model.ticks(ONSET_S), w.pressed.stop)]
     osc = oscillation(force[w.hold], pos_mm[w.hold], onset, model.sample_hz, band)
     energy = passivity_observer(force[w.contact :], pos_mm[w.contact :])
@@ -460,6 +471,8 @@ class SweepPrediction:
 
     points: dict[int, Any]
     boundaries: dict[tuple[str, float], Any]
+    # the model's limit cycle (analysis.zwidth.LimitCycle) at every point the poles call unstable
+    limit_cycles: dict[int, Any]
 
 
 def stick_slip(model: ZWidthProtocol, rig: Any) -> Any:
@@ -476,21 +489,54 @@ def stick_slip(model: ZWidthProtocol, rig: Any) -> Any:
         usm.stiction_deg * tip_m_per_deg,
         usm.dead_band_deg * tip_m_per_deg,
         usm.position_loop_time_constant_s,
-        usm.direction_gain_percent / 100.0,
+        # into the wall is the rotor's negative direction on a wall at negative angles
+        model.sign * usm.direction_gain_percent / 100.0,
     )
     return StickSlip(rotor, model.criteria.excitation_n)
 
 
-def predict(model: ZWidthProtocol, rig: Any) -> SweepPrediction:
-    """The sampled-data loop's poles over the grid, and K_min(B) per grip (python-control, a few seconds)."""
-    from ..analysis.zwidth import point_verdict, predicted_boundary
+def contact_limits(rig: Any) -> Any:
+    """What bounds an unstable point's oscillation on this rig (analysis.zwidth.ContactLimits), at the tip:
+    the link's dry friction and the USM's holding torque, and for a rotor with its own physics
+    (`sim.usm`) its top speed and speed-torque line; a rotor that follows its driver has neither."""
+    from ..analysis.zwidth import ContactLimits
+    from ..rig import UsmPhysics
 
-    loop, stick = loop_model(model, rig), stick_slip(model, rig)
-    points = {}
+    r, usm = rig.geometry.link_radius_m, getattr(rig.sim, "usm", None)
+    if isinstance(usm, UsmPhysics):
+        speed_m_per_s = math.radians(usm.speed_limit_rpm * 6.0) * r  # 1 rpm = 6 deg/s
+        stall_n = usm.stall_torque_n_m / r if usm.stall_torque_n_m else math.inf
+    else:
+        speed_m_per_s = stall_n = math.inf
+    return ContactLimits(rig.sim.coulomb_friction_n, rig.usm.holding_torque_n_m / r, speed_m_per_s, stall_n)
+
+
+def predict(model: ZWidthProtocol, rig: Any) -> SweepPrediction:
+    """The sampled-data loop's poles over the grid, K_min(B) per grip (python-control, a few seconds), and
+    the model's limit cycle at each point the poles call unstable (~15 ms a point)."""
+    from ..analysis.zwidth import Press, limit_cycle, point_verdict, predicted_boundary
+
+    loop, stick, limits = loop_model(model, rig), stick_slip(model, rig), contact_limits(rig)
+    press = Press(model.operator.press_force_n, model.operator.force_ramp_n_per_s)
+    window_s = (CONTACT_SETTLE_S, CONTACT_SETTLE_S + min(ONSET_S, model.push_s + model.operator.hold_s))
+    points, cycles = {}, {}
     for p in model.grid():
         if p.stiffness_n_per_mm is not None:
             hand = hand_model(model.grips[p.grip])
-            points[p.index] = point_verdict(loop, hand, p.stiffness_n_per_mm, p.damping_n_s_per_m, stick)
+            points[p.index] = v = point_verdict(loop, hand, p.stiffness_n_per_mm, p.damping_n_s_per_m, stick)
+            if not v.stable:
+                cycles[p.index] = limit_cycle(
+                    loop,
+                    hand,
+                    p.stiffness_n_per_mm,
+                    p.damping_n_s_per_m,
+                    press,
+                    limits,
+                    stick,
+                    sample_hz=model.sample_hz,
+                    band_hz=frequency_band(model),
+                    window_s=window_s,
+                )
     ks = model.stiffness_n_per_mm
     k_range = (ks[0] / 8.0, ks[-1] * 8.0)
     bounds = {
@@ -498,7 +544,7 @@ def predict(model: ZWidthProtocol, rig: Any) -> SweepPrediction:
         for grip in model.grips
         for b in model.damping_n_s_per_m
     }
-    return SweepPrediction(points, bounds)
+    return SweepPrediction(points, bounds, cycles)
 
 
 def boundaries(
@@ -525,8 +571,37 @@ def boundaries(
                 [bool(_value(p, "stable")) for p in line],
                 [_value(p, "oscillation_frequency_hz") for p in line],
             )
-            rows.append(_boundary_row(grip, measured, prediction.boundaries[(grip, b)]))
+            row = _boundary_row(grip, measured, prediction.boundaries[(grip, b)])
+            row["predicted_limit_cycle_hz"] = _limit_cycle_hz(prediction, line, measured.max_unstable_k_n_per_mm)
+            row.update(_outside(prediction, line))
+            rows.append(row)
     return rows
+
+
+def _limit_cycle_hz(prediction: SweepPrediction, line: list[dict[str, Any]], k: float | None) -> float | None:
+    point = next((p for p in line if p["values"]["stiffness_n_per_mm"] == k), None)
+    cycle = None if point is None else prediction.limit_cycles.get(point["index"])
+    return None if cycle is None else cycle.frequency_hz
+
+
+def _outside(prediction: SweepPrediction, line: list[dict[str, Any]]) -> dict[str, Any]:
+    """The row's point farthest outside the boundary, its softest K: the oscillation measured there beside
+    the model's limit cycle (and the poles' frequency, which holds only while the contact does)."""
+    if not line:
+        return {}
+    p = line[0]
+    measured = _value(p, "oscillation_frequency_hz") if _value(p, "stable") is False else None
+    model = _limit_cycle_hz(prediction, line, p["values"]["stiffness_n_per_mm"])
+    poles = prediction.points.get(p["index"])
+    return {
+        "outside_k_n_per_mm": p["values"]["stiffness_n_per_mm"],
+        "outside_measured_frequency_hz": measured,
+        "outside_predicted_frequency_hz": model,
+        "outside_poles_frequency_hz": None if poles is None or poles.stable else poles.frequency_hz,
+        "outside_frequency_agreement_percent": (
+            100.0 * (measured - model) / model if measured is not None and model is not None else None
+        ),
+    }
 
 
 def _boundary_row(grip: str, measured: Any, predicted: Any) -> dict[str, Any]:
@@ -582,6 +657,7 @@ def sweep_analysis(
                 "predicted_stable": None if v is None else v.stable,
                 "predicted_frequency_hz": None if v is None else v.frequency_hz,
                 "predicted_growth_per_s": None if v is None else v.growth_per_s,
+                "predicted_limit_cycle_hz": getattr(prediction.limit_cycles.get(p["index"]), "frequency_hz", None),
             }
         )
     rows = boundaries(model, done, prediction)
@@ -589,6 +665,11 @@ def sweep_analysis(
     stable_k = [t["stiffness_n_per_mm"] for t in admittance if t["stable"]]
     agreements = [abs(r["agreement_percent"]) for r in rows if r["agreement_percent"] is not None]
     freqs = [r["measured_frequency_hz"] for r in rows if r["measured_frequency_hz"] is not None]
+    outside = [
+        abs(r["outside_frequency_agreement_percent"])
+        for r in rows
+        if r.get("outside_frequency_agreement_percent") is not None
+    ]
     rigid = [t for t in table if t["stiffness_n_per_mm"] is None and t["stable"] is not None]
     results = {
         "points": Result(table, ""),
@@ -597,6 +678,7 @@ def sweep_analysis(
         "largest_stable_k_n_per_mm": Result(max(stable_k) if stable_k else None, "N/mm"),
         "boundary_frequency_hz": Result(float(np.median(freqs)) if freqs else None, "Hz"),
         "boundary_agreement_percent": Result(max(agreements) if agreements else None, "%"),
+        "outside_frequency_agreement_percent": Result(max(outside) if outside else None, "%"),
         "rigid_stable": Result(all(t["stable"] for t in rigid) if rigid else None, ""),
         "rigid_passive": Result(all(t["passive"] for t in rigid) if rigid else None, ""),
     }

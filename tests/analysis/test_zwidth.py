@@ -10,14 +10,17 @@ import pytest
 from scipy import signal
 
 from coactbench.analysis.zwidth import (
+    ContactLimits,
     HandModel,
     LoopModel,
+    Press,
     RotorModel,
     StickSlip,
     closed_loop_poles,
     continuous_model,
     dominant_frequency_hz,
     grid_boundary,
+    limit_cycle,
     oscillation,
     passivity_observer,
     point_verdict,
@@ -232,3 +235,66 @@ def test_stiction_holds_walls_the_linear_loop_cannot_and_a_large_excitation_undo
     k = 0.5 * (held.min_stable_k_n_per_mm + linear)
     assert not point_verdict(LOOP, FIRM, k, 0.0).stable
     assert point_verdict(LOOP, FIRM, k, 0.0, StickSlip(PAPER_ROTOR, 0.3)).stable
+
+
+# ---- the model's limit cycle ------------------------------------------------------------------------
+UNBOUNDED = ContactLimits(coulomb_n=0.0, holding_n=math.inf, speed_limit_m_per_s=math.inf, stall_n=math.inf)
+# the built-in rig's (coactbench/rigs/paper-usm.yaml), at the 0.16 m tip
+PAPER_LIMITS = ContactLimits(
+    coulomb_n=0.28, holding_n=0.64 / 0.16, speed_limit_m_per_s=math.radians(720.0) * 0.16, stall_n=1.0 / 0.16
+)
+
+
+def test_inside_the_boundary_the_model_rests_on_the_wall():
+    k_min = predicted_boundary(LOOP, FIRM, 3.0, (0.05, 50.0)).min_stable_k_n_per_mm
+    assert k_min is not None
+    cycle = limit_cycle(
+        LOOP,
+        FIRM,
+        2.0 * k_min,
+        3.0,
+        Press(2.0, 10.0),
+        PAPER_LIMITS,
+        None,
+        sample_hz=1000,
+        band_hz=(5, 55),
+        window_s=(0.6, 1.6),
+    )
+    assert cycle.amplitude_n < 0.01
+
+
+def test_far_outside_lost_contacts_bound_the_oscillation_below_the_poles_frequency():
+    """The light grip on K 0.4 N/mm: the poles say 31 Hz and growth of 40/s, but the wall outruns the
+    link within a cycle and the link bounces between it and the hand: a bounded cycle between the
+    hand-and-link resonance, sqrt(k_h/m)/2pi = 12.4 Hz, and the poles' frequency."""
+    verdict = point_verdict(LOOP, LIGHT, 0.4, 0.0)
+    stick = StickSlip(PAPER_ROTOR, 0.3)
+    cycle = limit_cycle(
+        LOOP,
+        LIGHT,
+        0.4,
+        0.0,
+        Press(2.0, 10.0),
+        PAPER_LIMITS,
+        stick,
+        sample_hz=1000,
+        band_hz=(5, 55),
+        window_s=(0.05, 0.35),
+    )
+    resonance_hz = math.sqrt(LIGHT.stiffness_n_per_mm * 1000.0 / (LIGHT.mass_kg + LOOP.link_mass_kg)) / (2 * math.pi)
+    assert cycle.frequency_hz is not None
+    assert resonance_hz < cycle.frequency_hz < 0.75 * verdict.frequency_hz
+    assert 0.3 < cycle.amplitude_n < 4.0  # bounded by the holding force, not growing without end
+    unbounded = limit_cycle(
+        LOOP,
+        LIGHT,
+        0.4,
+        0.0,
+        Press(2.0, 10.0),
+        UNBOUNDED,
+        None,
+        sample_hz=1000,
+        band_hz=(5, 55),
+        window_s=(0.05, 0.35),
+    )
+    assert unbounded.amplitude_n > 10 * cycle.amplitude_n  # without the USM's limits nothing bounds it

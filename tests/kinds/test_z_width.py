@@ -142,6 +142,13 @@ def test_on_the_built_in_rig_the_measured_boundary_is_the_stick_slip_models(tmp_
     for row in rows:
         assert row["agreement_percent"] is not None, row
         assert abs(row["agreement_percent"]) <= 20.0, row
+    # well outside the boundary (each row's softest K) the rig oscillates at the model's limit cycle; the
+    # poles' frequency, which holds only while the contact does, is 60-150 % above it
+    for row in rows:
+        assert row["outside_measured_frequency_hz"] is not None, row
+        assert abs(row["outside_frequency_agreement_percent"]) <= 15.0, row
+        assert row["outside_poles_frequency_hz"] > 1.4 * row["outside_measured_frequency_hz"], row
+    assert result.results["outside_frequency_agreement_percent"]["value"] <= 15.0
     # the same measurement against the linear loop's prediction (the rig whose rotor follows its driver)
     from coactbench.kinds.z_width import predict
 
@@ -149,3 +156,40 @@ def test_on_the_built_in_rig_the_measured_boundary_is_the_stick_slip_models(tmp_
     firm = next(r for r in rows if r["grip"] == "firm" and r["damping_n_s_per_m"] == 0)
     k_linear = linear[("firm", 0.0)].min_stable_k_n_per_mm
     assert (firm["measured_boundary_k_n_per_mm"] - k_linear) / k_linear < -0.2
+
+
+def test_a_point_well_outside_oscillates_at_the_models_limit_cycle(tmp_path, builtin_rig):
+    """One point, the light grip on K 0.4 N/mm: measured on the simulated rig, predicted by the model's
+    loop stepped in time (kinds.z_width.predict); the two share the rig file's numbers, not their code."""
+    from coactbench.kinds.z_width import predict
+    from coactbench.sweep import run_sweep
+
+    path = _write(
+        tmp_path,
+        EXAMPLE.read_text()
+        .replace("[0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.7, 2.0, 2.4, 2.8, 3.2, 3.6, 4.0, 4.5]", "[0.4]")
+        .replace("damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [0]")
+        .replace("  firm: {mass_kg: 0.3, stiffness_n_per_mm: 3.0, damping_n_s_per_m: 3.0}\n", ""),
+    )
+    loaded = load_protocol(path, builtin_rig.config)
+    assert len(loaded.model.grid()) == 1
+    result = run_sweep(loaded, builtin_rig, tmp_path / "one", seed=0, workers=1)
+    point = result.results["points"]["value"][0]
+    assert point["stable"] is False and point["predicted_stable"] is False
+    cycle = predict(loaded.model, builtin_rig.config).limit_cycles[0]
+    assert cycle.frequency_hz == point["predicted_limit_cycle_hz"]
+    assert point["frequency_hz"] == pytest.approx(cycle.frequency_hz, rel=0.15)
+    assert point["predicted_frequency_hz"] > 1.5 * point["frequency_hz"]  # the poles: 31 Hz
+
+
+def test_what_bounds_the_oscillation_is_the_rig_files(builtin_rig, paper_rig):
+    from coactbench.kinds.z_width import contact_limits
+
+    limits = contact_limits(builtin_rig.config)
+    assert limits.coulomb_n == builtin_rig.config.sim.coulomb_friction_n
+    assert limits.holding_n == pytest.approx(0.64 / 0.16)  # N at the tip
+    assert limits.speed_limit_m_per_s == pytest.approx(math.radians(120 * 6.0) * 0.16)  # 120 rpm at 0.16 m
+    assert limits.stall_n == pytest.approx(1.0 / 0.16)
+    linear = contact_limits(paper_rig.config)  # a rotor that follows its driver has no speed-torque line
+    assert linear.speed_limit_m_per_s == math.inf and linear.stall_n == math.inf
+    assert linear.holding_n == pytest.approx(0.64 / 0.16)
