@@ -5,7 +5,7 @@ each twice (the best of two: the machine may be busy); the goal (issue 15) is a 
 2 cores, printed beside what two processes of plain arithmetic gain on the same machine. Agreement: the example protocol's grid (18 K x 2 B x 2 grips) on the built-in rig, the
 linear rig and the linear rig with twice the USM's delay: per grip and B, the measured boundary
 (the geometric mean of the bracketing grid points) against the predicted K_min, and the onset
-frequency of the points well outside the boundary (predicted growth > 20 /s) against their poles'.
+frequency of the unstable points against the model's limit cycle and the poles' frequency.
 Printed, never asserted. Usage: python benchmarks/bench_zwidth.py [--speed-only | --agreement-only]
 """
 
@@ -114,16 +114,24 @@ def agreement(label: str, rig) -> None:
     worst = result.results["boundary_agreement_percent"]["value"]
     area = sum(1 for p in result.results["points"]["value"] if p["stable"])
     print(f"  largest |disagreement| {worst:.1f} %; stable points {area} of {len(result.points)}")
-    errors = [
-        100.0 * (p["frequency_hz"] - p["predicted_frequency_hz"]) / p["predicted_frequency_hz"]
-        for p in result.results["points"]["value"]
-        if p["stable"] is False and p["frequency_hz"] and (p["predicted_growth_per_s"] or 0) > 20
-    ]
-    if errors:
-        print(
-            f"  onset frequency vs the poles', points well outside ({len(errors)}): "
-            f"median {sorted(errors)[len(errors) // 2]:+.1f} %, range {min(errors):+.1f} .. {max(errors):+.1f} %"
-        )
+    outside = [p for p in result.results["points"]["value"] if p["stable"] is False and p["frequency_hz"]]
+    for key, what in (
+        ("predicted_limit_cycle_hz", "the model's limit cycle"),
+        ("predicted_frequency_hz", "the poles'"),
+    ):
+        errors = [100.0 * (p["frequency_hz"] - p[key]) / p[key] for p in outside if p[key]]
+        if errors:
+            print(
+                f"  onset frequency vs {what}, points measured unstable ({len(errors)}): "
+                f"median {sorted(errors)[len(errors) // 2]:+.1f} %, range {min(errors):+.1f} .. {max(errors):+.1f} %"
+            )
+    for r in rows:
+        if r.get("outside_frequency_agreement_percent") is not None:
+            print(
+                f"  {r['grip']:5s} B {r['damping_n_s_per_m']:4g}, softest K {r['outside_k_n_per_mm']:g}: "
+                f"{r['outside_measured_frequency_hz']:.1f} Hz measured vs {r['outside_predicted_frequency_hz']:.1f} Hz "
+                f"limit cycle ({r['outside_frequency_agreement_percent']:+.1f} %); poles {r['outside_poles_frequency_hz']:.1f} Hz"
+            )
 
 
 def main() -> None:
