@@ -76,6 +76,7 @@ class Rotor:
         self._k = k.astype(float)
         self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._gain_shapes: dict[tuple[int, ...], np.ndarray] = {}
+        self._block_maps: dict[tuple[float, int], np.ndarray] = {}
 
     def _discretised(self, rate: float) -> tuple[list[list[float]], list[float]]:
         cached = self._cache.get(rate)
@@ -134,6 +135,18 @@ class Rotor:
             table = (p, g, cp, cg, np.concatenate([p, g[:, :, None]], axis=2), np.column_stack([cp, cg]))
             self._powers[self.rate] = table
         return table
+
+    def block_map(self, length: int) -> np.ndarray:
+        """For the current rate: the (length + n) x (n + 1) matrix that takes [x[0], u] (a held u) to the
+        plant's outputs after steps 1 .. length and its state after the last, [c Phi^j  c Gamma_j]
+        stacked on [Phi^length  Gamma_length]: one product per block instead of two (cached)."""
+        key = (self.rate, length)
+        m = self._block_maps.get(key)
+        if m is None:
+            _, _, _, _, pu, cpu = self.plant_powers(length)
+            m = np.ascontiguousarray(np.vstack([cpu[1 : length + 1], pu[length]]))
+            self._block_maps[key] = m
+        return m
 
     def follow(self, y_deg: np.ndarray) -> np.ndarray:
         """The rotor over len(y_deg) - 1 steps with no load, given the plant's output y_ref after

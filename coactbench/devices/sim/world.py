@@ -385,10 +385,11 @@ class World:
         if len(changes) == 1:
             # one discretisation over the block: the output is the held input's response plus,
             # for each change of the delayed setpoint at step c, the step response from c (linearity)
-            _, g, _, cg, pu, cpu = rotor.plant_powers(n)
-            xu = [*self.x, u]
-            y[1:] = cpu[1 : n + 1] @ xu
-            x = pu[n] @ xu
+            _, g, _, cg, _, _ = rotor.plant_powers(n)
+            # the outputs after each step and the state after the last, from [x, u] in one product
+            out = rotor.block_map(n) @ [*self.x, u]
+            y[1:] = out[:n]
+            x = out[n:]
             while pending and pending[0][0] < s0 + n:
                 c, value = pending.popleft()
                 c -= s0
@@ -643,7 +644,9 @@ class World:
         first_step = self.steps
         r = self._usm_run(ticks, first_step)
         slip = self.slip_rad
-        cons = [v * DEG + slip for v in r[np.cumsum(ticks)].tolist()]
+        k = ticks[0]
+        ends = r[k::k] if ticks.count(k) == len(ticks) else r[np.cumsum(ticks)]  # each tick's last step
+        cons = [v * DEG + slip for v in ends.tolist()]
         last = cons[-2] if len(ticks) > 1 else self.constraint_rad
         self.constraint_w = (cons[-1] - last) / (ticks[-1] * self.dt)
         self.constraint_rad = cons[-1]
@@ -738,15 +741,27 @@ class World:
         n = len(flags)
         jitter = self._jitter_draws(n)
         usm = self._encoder_list(cons, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, jitter[0])
-        links = link if isinstance(link, list) else [link] * n
-        link_jitter = jitter[1][1::2] if jitter[1] is not None else None  # the link read is the second
-        link_deg = self._encoder_list(links, self.link_zero_deg, self.link_res_deg, self.link_enc, link_jitter)
         lz, uz, sp = self.link_zero_deg, self.usm_zero_deg, self.setpoint_deg - self.usm_zero_deg
-        per_tick = [x if isinstance(x, list) else [x] * n for x in (w, hand_f, contact_f, slip)]
-        truth: list[tuple[float, ...]] = [
-            (lk / DEG - lz, c / DEG - uz, v / DEG, h, f, s / DEG, sp)
-            for lk, c, v, h, f, s in zip(links, cons, *per_tick)
-        ]
+        link_jitter = jitter[1][1::2] if jitter[1] is not None else None  # the link read is the second
+        res, enc = self.link_res_deg, self.link_enc
+        if isinstance(link, list):
+            link_deg = self._encoder_list(link, lz, res, enc, link_jitter)
+        elif link_jitter is None:  # a link that holds over the block reads the same at every tick
+            link_deg = self._encoder_list([link], lz, res, enc, None) * n
+        else:
+            link_deg = self._encoder_list([link] * n, lz, res, enc, link_jitter)
+        truth: list[tuple[float, ...]]
+        if not any(isinstance(x, list) for x in (link, w, hand_f, contact_f, slip)):
+            # the still link: only the constraint moves
+            lk, wd, sd = link / DEG - lz, w / DEG, slip / DEG
+            truth = [(lk, c / DEG - uz, wd, hand_f, contact_f, sd, sp) for c in cons]
+        else:
+            links = link if isinstance(link, list) else [link] * n
+            per_tick = [x if isinstance(x, list) else [x] * n for x in (w, hand_f, contact_f, slip)]
+            truth = [
+                (lk / DEG - lz, c / DEG - uz, v / DEG, h, f, s / DEG, sp)
+                for lk, c, v, h, f, s in zip(links, cons, *per_tick)
+            ]
         return BlockRecord(usm, link_deg, self._force_list(hand_f, n), flags, truth)
 
     def _jitter_draws(self, n_ticks: int) -> list[list[float] | None]:
@@ -828,22 +843,33 @@ class World:
             noise = noise[:n]
         z0, z1, z2 = self.force_zero_n
         t0, t1, t2 = self._zero_n  # the sensor's zero, as SimForceSensor.read_n takes it off
-        rng_n, axis, bow4 = self.force_range_n, self.force_axis, 4.0 * self.force_bow_n
-        trues = true if isinstance(true, list) else [true] * n
+        rng_n, axis, bow4, copysign = self.force_range_n, self.force_axis, 4.0 * self.force_bow_n, math.copysign
+        out: list[tuple[float, float, float]] = []
+        append = out.append
         # force_n's bow term, unless no force at all: adding 0.0 + 0.0 changes no reading
-        bow = isinstance(true, list) or true != 0.0
-        out = []
+        if not isinstance(true, list) and true == 0.0:
+            for a, b, c in noise:
+                fx, fy, fz = a + z0, b + z1, c + z2
+                if not (-rng_n <= fx <= rng_n and -rng_n <= fy <= rng_n and -rng_n <= fz <= rng_n):
+                    fx, fy, fz = min(max(fx, -rng_n), rng_n), min(max(fy, -rng_n), rng_n), min(max(fz, -rng_n), rng_n)
+                append((fx - t0, fy - t1, fz - t2))
+            return out
+        trues = true if isinstance(true, list) else [true] * n
         for (a, b, c), f in zip(noise, trues):
-            row = [a + z0, b + z1, c + z2]
-            if bow:
-                x = abs(f) / rng_n
-                if x > 1.0:
-                    x = 1.0
-                row[axis] += f + math.copysign(bow4 * x * (1.0 - x), f)
-            fx, fy, fz = row
+            fx, fy, fz = a + z0, b + z1, c + z2
+            x = abs(f) / rng_n
+            if x > 1.0:
+                x = 1.0
+            bowed = f + copysign(bow4 * x * (1.0 - x), f)  # on the sensor's axis, as force_n adds it
+            if axis == 2:
+                fz += bowed
+            elif axis == 1:
+                fy += bowed
+            else:
+                fx += bowed
             if not (-rng_n <= fx <= rng_n and -rng_n <= fy <= rng_n and -rng_n <= fz <= rng_n):
                 fx, fy, fz = min(max(fx, -rng_n), rng_n), min(max(fy, -rng_n), rng_n), min(max(fz, -rng_n), rng_n)
-            out.append((fx - t0, fy - t1, fz - t2))
+            append((fx - t0, fy - t1, fz - t2))
         return out
 
     # ---- sensors ---------------------------------------------------------------------------
