@@ -98,13 +98,31 @@ class _InDirectory:
         return self.fn(item)
 
 
+# an item's state in map_in_order: nobody has it yet (None), this process computes it (_HERE), the pool
+# thread is handing it to the pool (_SUBMITTING), or the pool has it (its Future)
+_HERE = "here"
+_SUBMITTING = "submitting"
+
+
 def map_in_order(
-    fn: Callable[[T], R], items: Sequence[T], *, jobs: int, preload: Sequence[str] = ()
+    fn: Callable[[T], R],
+    items: Sequence[T],
+    *,
+    jobs: int,
+    preload: Sequence[str] = (),
+    costs: Sequence[float] | None = None,
+    here: Sequence[bool] | None = None,
 ) -> Generator[R, None, None]:
     """fn over items, yielded in the items' order, on up to `jobs` worker processes.
 
-    While the pool starts (its fork server and workers import what they need), this process computes
-    the last items itself, so a pool never makes the work slower than the loop by more than a little.
+    The pool is handed the items costliest first (`costs`: an estimate of each, in any unit; by
+    default the items' order), so that a long item is not started last while the other workers
+    idle. While the pool starts (its fork server imports `preload`, then forks the workers), this
+    process computes items itself, the cheapest first, from those that `here` allows (by default
+    any): e.g. only the items that need none of the imports the server preloads, which this process
+    would otherwise pay for beside it. The pool is started on a thread, since handing it its first
+    items waits until the server has imported `preload`; this process does not wait with it.
+
     `fn` must be a module-level function whose items and results pickle, and which only reads: an
     item may be computed again here when the pool breaks, and the items after the point where the
     caller stops iterating are computed (or cancelled) but their results dropped. An exception that
@@ -116,53 +134,97 @@ def map_in_order(
     if jobs <= 1 or len(items) <= 1:
         yield from map(fn, items)
         return
-    task = _InDirectory(fn, os.getcwd())
-    futures: list[cf.Future] = []
     try:
         from concurrent.futures.process import BrokenProcessPool
-
-        pool = process_pool(min(jobs, len(items)), preload, initializer=_ignore_interrupts)
-    except (OSError, ImportError):
+    except ImportError:  # the library cannot be read: no pool can start either
         yield from map(fn, items)
         return
-    try:
+    n = len(items)
+    order = list(range(n)) if costs is None else sorted(range(n), key=lambda i: -costs[i])  # stable
+    allowed = [True] * n if here is None else [bool(h) for h in here]
+    task = _InDirectory(fn, os.getcwd())
+    lock = threading.Lock()
+    state: list[Any] = [None] * n
+    started = threading.Event()  # the pool has handed back a result: its workers run
+    pools: list[cf.ProcessPoolExecutor] = []
+
+    def _done(fut: cf.Future) -> None:
+        if not fut.cancelled():
+            started.set()
+
+    def _start_pool() -> None:
+        """On the pool's thread: start the pool and hand it every item this process has not taken. An item
+        it cannot hand over (no worker could be started) stays nobody's: this process computes it."""
         try:
-            futures = [pool.submit(task, item) for item in items]
-        except (OSError, EOFError, BrokenProcessPool, RuntimeError):
-            futures = []  # no worker could be started: the loop here does it all
-        # until the pool hands back its first result (its workers are still being started and importing),
-        # this process takes items from the end, those the pool would have come to last
-        started = threading.Event()
-
-        def _done(fut: cf.Future) -> None:
-            if not fut.cancelled():
-                started.set()
-
-        for fut in futures:
-            fut.add_done_callback(_done)
-        here: dict[int, tuple[bool, Any]] = {}  # index -> (ok, its result or the exception it raised)
-        back = len(futures) - 1
-        for i, item in enumerate(items):
-            while not started.is_set() and back > i and futures[back].cancel():
-                try:
-                    here[back] = (True, fn(items[back]))
-                except Exception as exc:  # raised in its turn, after the items before it
-                    here[back] = (False, exc)
-                back -= 1
-            if i in here:
-                ok, value = here.pop(i)
-                if not ok:
-                    raise value
-                yield value
-                continue
-            if i >= len(futures):
-                yield fn(item)
-                continue
+            pool = process_pool(min(jobs, n), preload, initializer=_ignore_interrupts)
+        except (OSError, ImportError):
+            return
+        pools.append(pool)
+        for i in order:
+            with lock:
+                if state[i] is not None:
+                    continue
+                state[i] = _SUBMITTING
             try:
-                result = futures[i].result()
-            except BrokenProcessPool:  # a worker died or never started: this item (and the rest) here
-                futures = futures[:i]
-                result = fn(item)
-            yield result
+                fut = pool.submit(task, items[i])
+            except (OSError, EOFError, BrokenProcessPool, RuntimeError):
+                with lock:
+                    state[i] = None
+                return
+            fut.add_done_callback(_done)
+            with lock:
+                state[i] = fut
+
+    starter = threading.Thread(target=_start_pool, name="coactbench-pool-start", daemon=True)
+    starter.start()
+    here_done: dict[int, tuple[bool, Any]] = {}  # index -> (ok, its result or the exception it raised)
+
+    def _compute_here(i: int) -> None:
+        try:
+            here_done[i] = (True, fn(items[i]))
+        except Exception as exc:  # raised in its turn, after the items before it
+            here_done[i] = (False, exc)
+
+    def _take_one() -> bool:
+        """Compute here the cheapest item that `here` allows and the pool has not begun; False if none is left."""
+        for j in reversed(order):
+            if not allowed[j]:
+                continue
+            with lock:
+                s = state[j]
+                if s is None or (not isinstance(s, str) and s.cancel()):
+                    state[j] = _HERE
+                else:
+                    continue
+            _compute_here(j)
+            return True
+        return False
+
+    try:
+        broken = False
+        for i in range(n):
+            while not started.is_set() and _take_one():
+                pass
+            if state[i] is not _HERE and not broken:
+                starter.join()  # every item the pool is to have, handed over
+                s = state[i]
+                if s is None:  # the pool could not take it: here, as it could not take those after it
+                    state[i] = _HERE
+                elif s is not _HERE:
+                    try:
+                        value = s.result()
+                    except BrokenProcessPool:  # a worker died or never started: this item (and the rest) here
+                        broken = True
+                    else:
+                        yield value
+                        continue
+            if i not in here_done:
+                _compute_here(i)
+            ok, value = here_done.pop(i)
+            if not ok:
+                raise value
+            yield value
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        starter.join()
+        for pool in pools:
+            pool.shutdown(wait=True, cancel_futures=True)

@@ -360,3 +360,96 @@ def test_an_incomplete_run_is_never_a_pass():
     assert failed.outcome == "fail"  # a failure stays a failure
     assert overall_outcome({}, "aborted") == "incomplete"  # no limits, and still not a pass
     assert overall_outcome({"x": {"outcome": "fail"}}, "aborted") == "fail"
+
+
+# --- analyze --jobs: how the work is shared out (the results' equality is tests/commands/test_parallel_cmd.py)
+
+
+def _where(item: int) -> tuple[int, int]:
+    """In a worker or here: the item and the process that computed it."""
+    import os
+
+    return item, os.getpid()
+
+
+def test_map_in_order_keeps_the_order_and_computes_here_only_what_it_may():
+    import os
+
+    from coactbench.pool import map_in_order
+
+    items = list(range(8))
+    here = [i % 3 == 0 for i in items]
+    out = list(map_in_order(_where, items, jobs=2, costs=[i % 4 for i in items], here=here))
+    assert [i for i, _ in out] == items
+    assert all(here[i] for i, pid in out if pid == os.getpid())  # the others only on the pool
+
+
+def test_map_in_order_hands_the_pool_the_costliest_first(monkeypatch):
+    """Heaviest first (stable among equals), whatever the items' order, which the results keep."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from coactbench import pool
+
+    ran: list[int] = []
+
+    def record(item: int) -> int:
+        ran.append(item)
+        return item * 10
+
+    monkeypatch.setattr(pool, "process_pool", lambda *a, **k: ThreadPoolExecutor(max_workers=1))
+    costs = [1.0, 5.0, 0.5, 5.0, 2.0]
+    out = list(pool.map_in_order(record, range(5), jobs=2, costs=costs, here=[False] * 5))
+    assert out == [0, 10, 20, 30, 40] and ran == [1, 3, 4, 0, 2]
+    assert not [t for t in threading.enumerate() if t.name == "coactbench-pool-start"]
+    # what this process may take, it takes from the cheap end while the pool has handed back nothing
+    ran.clear()
+    gate = threading.Event()
+
+    def slow_start(*a, **k):
+        gate.wait(5)  # the fork server still importing
+        return ThreadPoolExecutor(max_workers=1)
+
+    monkeypatch.setattr(pool, "process_pool", slow_start)
+    results = pool.map_in_order(record, range(5), jobs=2, costs=costs, here=[True, False, True, False, False])
+    assert next(results) == 0  # item 0 and item 2 computed here, before the pool has started
+    assert ran == [2, 0]
+    gate.set()
+    assert list(results) == [10, 20, 30, 40] and ran == [2, 0, 1, 3, 4]
+
+
+def test_map_in_order_is_the_loop_when_no_pool_can_start(monkeypatch):
+    from coactbench import pool
+
+    def no_pool(*a, **k):
+        raise OSError("the interpreter cannot be read")
+
+    monkeypatch.setattr(pool, "process_pool", no_pool)
+    assert list(pool.map_in_order(_where, range(4), jobs=2, here=[False] * 4))[-1][0] == 3
+
+
+@pytest.mark.parametrize("kind", ["step", "wall", "sweep"])
+def test_the_light_kinds_are_analysed_without_scipy(example_run, kind):
+    """analyze --jobs analyses the LIGHT_KINDS in its own process while the workers' server imports scipy:
+    that is only a gain if their analysis imports none of it."""
+    import subprocess
+    import sys
+
+    from coactbench.commands.analyze import LIGHT_KINDS
+
+    path = example_run(kind)
+    assert read_run(path, with_truth=False, channels=()).attrs["kind"] in LIGHT_KINDS
+    code = (
+        "import sys; from coactbench.commands.analyze import _analysed; "
+        f"out = _analysed(({str(path)!r}, False)); assert not isinstance(out, str), out; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'control', 'matplotlib')))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]"
+
+
+def test_every_kind_costed_is_a_kind():
+    from coactbench import kinds
+    from coactbench.commands.analyze import _COST_PER_SAMPLE, LIGHT_KINDS
+
+    assert LIGHT_KINDS <= set(_COST_PER_SAMPLE) <= set(kinds.all_kinds())

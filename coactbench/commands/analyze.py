@@ -6,17 +6,20 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
-from ..analyze import RunAnalysis, analysis_document, analysis_is_current, analyze_run, verify_samples
 from ..errors import InputError, LimitFailed
-from ..formatting import fmt_number
-from ..lti import format_tf
-from ..storage import RunData, analysis_path, os_error_reason, read_run, run_files_in, write_json_atomic
 from ._render import OUTCOME_STYLE, jobs_option
+
+if TYPE_CHECKING:
+    from ..analyze import RunAnalysis
+    from ..storage import RunData
+
+# the rest is imported when the command runs, after the pool's fork server has been started (it then
+# imports what the workers need while this process imports what it needs)
 
 console = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -26,16 +29,66 @@ def register(app: typer.Typer) -> None:
     app.command("analyze")(analyze)
 
 
-def _pending_runs(folder: Path) -> tuple[list[Path], list[str]]:
+@dataclass(frozen=True)
+class Pending:
+    """A run to analyse, as its header tells: what the pool needs to share out the work."""
+
+    path: Path
+    kind: str
+    samples: int
+
+    @property
+    def cost(self) -> float:
+        """Its analysis's estimated seconds (a kind not costed below is taken to cost what an MLS does)."""
+        return _COST_PER_SAMPLE.get(self.kind, _COST_PER_SAMPLE["mls"]) * self.samples
+
+    @property
+    def light(self) -> bool:
+        """Analysed without scipy: the command's process may analyse it while the pool imports scipy."""
+        return self.kind in LIGHT_KINDS
+
+
+# each kind's analysis in seconds per sample (the example protocols on the simulated rig, this 2-core
+# machine, scipy imported): the pool is handed the costliest first
+_COST_PER_SAMPLE = {
+    "mls": 1.1e-4,
+    "multisine": 3.5e-6,
+    "step": 4.4e-6,
+    "free_space": 2.0e-6,
+    "virtual_wall": 1.5e-6,
+    "clearance_sweep": 1.2e-6,
+}
+# the kinds whose analysis imports no part of scipy (a test checks it): with --jobs, the command's own
+# process analyses those while the workers' fork server imports scipy, instead of importing it beside it
+LIGHT_KINDS = frozenset({"step", "virtual_wall", "clearance_sweep"})
+
+
+def _pending_runs(folder: Path) -> tuple[list[Pending], list[str]]:
     """The runs in folder lacking a current analysis, and a reason for each file that cannot be read."""
+    from ..analyze import analysis_is_current
+    from ..storage import read_run, run_files_in
+
     pending, bad = [], []
     for p in run_files_in(folder):
         try:
-            if not analysis_is_current(read_run(p, with_truth=False, channels=())):
-                pending.append(p)
+            run = read_run(p, with_truth=False, channels=())
+            if not analysis_is_current(run):
+                pending.append(_pending(run))
         except InputError as exc:
             bad.append(str(exc))
     return pending, bad
+
+
+def _pending(run: RunData) -> Pending:
+    return Pending(run.path, str(run.attrs.get("kind", "")), run.n)
+
+
+def _more_than_one_run(run_files: list[Path] | None) -> bool:
+    """Whether there are files to share out: the named ones, or the run files (*.h5) in ./runs."""
+    if run_files:
+        return len(run_files) > 1
+    folder = Path("runs")
+    return folder.is_dir() and sum(1 for _ in zip(range(2), folder.glob("*.h5"))) > 1
 
 
 def analyze(
@@ -63,17 +116,23 @@ def analyze(
     from ..pool import default_jobs, map_in_order, warm_up
 
     n_jobs = default_jobs() if jobs is None else jobs
-    if n_jobs > 1 and len(run_files or run_files_in(Path("runs"))) > 1:
-        warm_up(_PRELOAD)  # the workers' imports, while the files are checked here
+    if n_jobs > 1 and _more_than_one_run(run_files):
+        warm_up(_PRELOAD)  # the workers' imports, while this process imports its own and checks the files
+    from ..analyze import verify_samples
+    from ..storage import read_run, run_files_in
+
     bad: list[str] = []
     if run_files:
         # check every file before writing anything, so bad input leaves no partial work; then read
         # them again one at a time, so a folder of long runs never sits in memory at once
+        pending = []
         for path in run_files:
-            verify_samples(read_run(path, with_truth=False, channels=()), allow_modified)
-        paths = list(run_files)
+            run = read_run(path, with_truth=False, channels=())
+            verify_samples(run, allow_modified)
+            pending.append(_pending(run))
     else:
-        paths, bad = _pending_runs(Path("runs"))
+        pending, bad = _pending_runs(Path("runs"))
+    paths = [p.path for p in pending]
     if not paths and not bad and not as_json:
         empty = not run_files and not run_files_in(Path("runs"))
         console.print(
@@ -84,7 +143,14 @@ def analyze(
     documents, failed, incomplete = [], [], []
     # the workers read and analyse; the files are written here, in order, and the first write that fails
     # stops the command (the analyses after it, computed or not, are dropped): the same as one at a time
-    outcomes = map_in_order(_analysed, [(str(p), allow_modified) for p in paths], jobs=n_jobs, preload=_PRELOAD)
+    outcomes = map_in_order(
+        _analysed,
+        [(str(p.path), allow_modified) for p in pending],
+        jobs=n_jobs,
+        preload=_PRELOAD,
+        costs=[p.cost for p in pending],
+        here=[p.light for p in pending],
+    )
     try:
         for path, outcome in zip(paths, outcomes):
             if isinstance(outcome, str):  # the reason it could not be analysed
@@ -131,6 +197,8 @@ class WriteFailed(InputError):
 # in every worker otherwise)
 _PRELOAD = (
     "coactbench.commands.analyze",
+    "coactbench.analyze",
+    "coactbench.storage",
     *(f"coactbench.kinds.{k}" for k in ("step", "mls", "multisine", "free_space", "clearance_sweep", "virtual_wall")),
     "coactbench.kinds.z_width",
     "scipy.signal",
@@ -139,6 +207,8 @@ _PRELOAD = (
     "scipy.interpolate",
     "scipy.integrate",
     "scipy.ndimage",
+    "coactbench.analysis.sysid",
+    "coactbench.analysis.validation",
 )
 
 
@@ -154,6 +224,9 @@ class Analysed:
 
 
 def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAnalysis]:
+    from ..analyze import analysis_document, analyze_run
+    from ..storage import read_run
+
     # the analysis never looks at the simulator's truth; the samples are hashed and checked a block at a time,
     # and the kind reads the channels it uses when it uses them (a long run is never read whole)
     run = read_run(path, with_truth=False, channels=())
@@ -175,6 +248,8 @@ def _analysed(job: tuple[str, bool]) -> Analysed | str:
 
 
 def _write(outcome: Analysed) -> None:
+    from ..storage import analysis_path, os_error_reason, write_json_atomic
+
     target = analysis_path(outcome.path)
     try:
         write_json_atomic(target, outcome.doc)  # a temporary file beside it, renamed over it: all or nothing
@@ -187,6 +262,8 @@ def _write(outcome: Analysed) -> None:
 def _fmt(value) -> str:
     if isinstance(value, (list, dict)):
         return "(see the report)"
+    from ..formatting import fmt_number
+
     return fmt_number(value, unicode=False)
 
 
@@ -201,6 +278,11 @@ def _fmt_ci(value, ci) -> str:
 
 
 def _render(run, doc) -> None:
+    from rich.table import Table
+
+    from ..lti import format_tf
+    from ..storage import analysis_path
+
     status = run.status
     title = f"{run.path}  [{doc['kind']}]" + ("" if status == "complete" else f"  status: {status}")
     columns = ("result", "value", "unit", "95 % CI", "limit", "verdict")
