@@ -47,6 +47,12 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=5.0, help="length of each run (s)")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each loop, interleaved")
     parser.add_argument("--rates", default="100,1000", help="sample rates to measure, comma-separated (Hz)")
+    parser.add_argument(
+        "--emulator-rt-priority",
+        type=int,
+        default=None,
+        help="the emulator's --rt-priority (default: sim serve's own, SCHED_FIFO where permitted; 0: normal)",
+    )
     args = parser.parse_args()
 
     from coactbench import runner
@@ -96,19 +102,21 @@ def main() -> None:
 
     spin = clock.SPIN_S
     loops = (
-        ("sleep", 0.0, FlushAtOnce),
-        ("+spin", spin, FlushAtOnce),
-        ("+sliced", spin, Counted),
-    )  # the clock's spin
+        ("sleep", 0.0, FlushAtOnce, 0),
+        ("+spin", spin, FlushAtOnce, 0),
+        ("+sliced", spin, Counted, 0),
+        ("+fifo", spin, Counted, clock.RT_PRIORITY),  # the loop under SCHED_FIFO: `coactbench run` as it is
+    )  # the clock's spin, the recorder, the loop's real-time priority
+    emulator_options = () if args.emulator_rt_priority is None else ("--rt-priority", str(args.emulator_rt_priority))
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         rig_path = tmp / "emulator-rig.yaml"
-        with emulator(rig_path):
+        with emulator(rig_path, *emulator_options) as serve:
             rig = load_rig(rig_path)
             print(
                 f"serial timing over ptys ({os.cpu_count()} cores, load {os.getloadavg()[0]:.2f}); "
-                f"{args.seconds:g} s step runs, commands at 100 Hz"
+                f"{args.seconds:g} s step runs, commands at 100 Hz; emulator {_scheduling_of(serve.pid)}"
             )
             header = f"{'loop':>12}  {'sample_hz':>9}  {'p50 ms':>7}  {'p99 ms':>7}  {'max ms':>7}  {'>1 ms':>6}"
             print(header + f"  {'wall s':>7}  status    link usm / force_sensor")
@@ -116,7 +124,7 @@ def main() -> None:
             after_flush: dict[tuple[str, float], list[np.ndarray]] = {}
             summary: dict[tuple[str, float], list[tuple[float, float, float, int]]] = {}
             rates = [float(r) for r in args.rates.split(",")]
-            for _, hz, (wait, spin_s, writer) in itertools.product(range(args.repeats), rates, loops):
+            for _, hz, (wait, spin_s, writer, priority) in itertools.product(range(args.repeats), rates, loops):
                 clock.SPIN_S, runner.RunWriter = spin_s, recorder(writer)
                 hold_s = max(round((args.seconds - 0.2) / 6, 2), 0.05)  # whole command periods
                 loaded = protocol_from_text(
@@ -125,8 +133,11 @@ def main() -> None:
                 devices = open_serial_rig(rig)
                 path = tmp / f"bench-{hz:g}-{len(list(tmp.iterdir()))}.h5"
                 t0 = time.perf_counter()
-                result = run_protocol(loaded, rig, devices, path, seed=0)
+                with clock.realtime_scheduling(priority) as scheduling:
+                    result = run_protocol(loaded, rig, devices, path, seed=0)
                 wall = time.perf_counter() - t0
+                if priority and scheduling.policy == "normal":
+                    print(f"  ({wait}: the loop ran at normal priority: {scheduling.note})")
                 run = read_run(path)
                 path.unlink()
                 late_ms = run.samples["tick_late"] * 1000
@@ -162,6 +173,19 @@ def main() -> None:
                     f"{after.size:4d}, {np.percentile(after, 50) if after.size else 0:.3f}, "
                     f"{after.max() if after.size else 0:.3f} ms"
                 )
+
+
+def _scheduling_of(pid: int) -> str:
+    """The policies of a process's threads as the kernel reports them (e.g. 'normal x1, SCHED_FIFO 20 x1')."""
+    names = {os.SCHED_OTHER: "normal", os.SCHED_FIFO: "SCHED_FIFO"}
+    seen: dict[str, int] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        policy = os.sched_getscheduler(int(tid)) & ~os.SCHED_RESET_ON_FORK
+        name = names.get(policy, str(policy))
+        if policy == os.SCHED_FIFO:
+            name += f" {os.sched_getparam(int(tid)).sched_priority}"
+        seen[name] = seen.get(name, 0) + 1
+    return "threads: " + ", ".join(f"{k} x{v}" for k, v in sorted(seen.items()))
 
 
 if __name__ == "__main__":

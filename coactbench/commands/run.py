@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -11,6 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..backends import DeviceName, open_devices
+from ..devices.clock import RT_PRIORITY, rt_priority_problems
 from ..errors import InputError, Interrupted
 from ..protocol import load_protocol
 from ..rig import load_rig
@@ -50,8 +53,18 @@ def run(
     scheduler: str | None = typer.Option(
         None, "--scheduler", metavar="ADDRESS", help="Run a sweep's simulated points on this Dask cluster instead."
     ),
+    rt_priority: int = typer.Option(
+        RT_PRIORITY,
+        "--rt-priority",
+        metavar="N",
+        help="On the wall clock (--device serial, --realtime), run the loop under SCHED_FIFO at priority N "
+        "(1-99) where the system permits; 0: normal priority.",
+    ),
 ) -> None:
     """Run PROTOCOL.yaml and write runs/<UTC>_<name>.h5 (its path is printed); a sweep (z_width) writes a folder."""
+    problems = rt_priority_problems(rt_priority)
+    if problems:
+        raise InputError(problems[0])
     rig = load_rig(rig_file)
     loaded = load_protocol(protocol_file, rig.config)
     err = Console(stderr=True, highlight=False, soft_wrap=True)  # one line per warning, never wrapped
@@ -92,13 +105,35 @@ def run(
                 f"-o {out_file}: {p.kind} is a sweep, one run file per point in a folder: give -o the folder "
                 f"({out_file.with_suffix('')}), or --out DIR"
             )
-        _run_sweep(loaded, rig, path.with_suffix(""), device, seed, workers, scheduler, quiet, err)
+        with _loop_scheduling(rt_priority if device == "serial" else 0, err):
+            _run_sweep(loaded, rig, path.with_suffix(""), device, seed, workers, scheduler, quiet, err)
         return
     if workers is not None or scheduler is not None:
         raise InputError(f"--workers/--scheduler: {p.kind} is one run, not a sweep")
     if path.exists():
         raise InputError(f"{path}: the run file already exists; run files are never overwritten")
-    duration_s = loaded.schedule.duration_s
+    wall_clock = device == "serial" or realtime
+    with _loop_scheduling(rt_priority if wall_clock else 0, err):
+        result = _run_one(loaded, rig, path, device, seed, realtime, operator, quiet, err)
+    from ..catalog import index_if_present
+
+    for warning in index_if_present([result.path]):
+        err.print(f"warning: {warning}", markup=False)
+    if result.status != "complete":
+        console.print(f"{result.path}", markup=False)
+        from ..errors import DeviceError
+
+        raise DeviceError(f"run {result.status}: {result.reason}; samples kept in {result.path}")
+    if result.reason and not quiet:
+        Console(stderr=True, highlight=False).print(f"note: {result.reason}", markup=False)
+    if not quiet:
+        _print_summary(result, loaded, err)
+    console.print(f"{result.path}", markup=False)
+
+
+def _run_one(loaded, rig, path: Path, device: str, seed: int, realtime: bool, operator: str, quiet: bool, err):
+    """Open the devices, brief the operator on the real rig, run with a progress bar at a terminal."""
+    p, duration_s = loaded.model, loaded.schedule.duration_s
     devices = open_devices(device, rig, p, seed, realtime=realtime)
     if device == "serial" and not quiet:
         _brief_operator(p, duration_s, devices, err)
@@ -130,20 +165,18 @@ def run(
             result = run_protocol(loaded, rig, devices, path, seed=seed, operator=operator, progress=progress)
     else:
         result = run_protocol(loaded, rig, devices, path, seed=seed, operator=operator)
-    from ..catalog import index_if_present
+    return result
 
-    for warning in index_if_present([result.path]):
-        err.print(f"warning: {warning}", markup=False)
-    if result.status != "complete":
-        console.print(f"{result.path}", markup=False)
-        from ..errors import DeviceError
 
-        raise DeviceError(f"run {result.status}: {result.reason}; samples kept in {result.path}")
-    if result.reason and not quiet:
-        Console(stderr=True, highlight=False).print(f"note: {result.reason}", markup=False)
-    if not quiet:
-        _print_summary(result, loaded, err)
-    console.print(f"{result.path}", markup=False)
+@contextmanager
+def _loop_scheduling(priority: int, err: Console) -> Iterator[None]:
+    """The run's loop under SCHED_FIFO (devices/clock.py) on the wall clock; a note where it cannot be."""
+    from ..devices.clock import realtime_scheduling
+
+    with realtime_scheduling(priority) as scheduling:
+        if priority and scheduling.policy == "normal":
+            err.print(f"note: the loop runs at normal priority: {scheduling.note}", markup=False)
+        yield
 
 
 def _short(text: str, width: int = 40) -> str:

@@ -12,6 +12,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
+from ..devices.clock import RT_PRIORITY, rt_priority_problems
 from ..errors import DeviceError, InputError
 from ..interrupts import StopRequests
 
@@ -67,6 +68,13 @@ def serve(
         help="Which ports --disconnect-after closes: both, usm or force_sensor.",
     ),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the physics (default: the rig's)."),
+    rt_priority: int = typer.Option(
+        RT_PRIORITY,
+        "--rt-priority",
+        metavar="N",
+        help="Serve under SCHED_FIFO at priority N (1-99) where the system permits, as a board's own "
+        "processor would; 0: normal priority.",
+    ),
     quiet: bool = typer.Option(
         False, "--quiet", "-q", help="Print only the ports and the rig file, not the board's events."
     ),
@@ -93,6 +101,7 @@ def serve(
     problems = faults.problems()
     if baud <= 0:
         problems.append(f"--baud: {baud} must be a positive number of bits per second")
+    problems += rt_priority_problems(rt_priority)
     if problems:
         raise InputError("\n".join(problems))
     if write_rig is not None and (write_rig.is_dir() or not write_rig.parent.is_dir()):
@@ -102,7 +111,7 @@ def serve(
         if not quiet:
             out.print(str(event), markup=False)
 
-    emulator = Emulator(rig.config, hand_script, seed=seed, faults=faults, on_event=show)
+    emulator = Emulator(rig.config, hand_script, seed=seed, faults=faults, on_event=show, rt_priority=rt_priority)
     what = f"the hand plays {protocol.name!r} from each EN 1" if protocol is not None else "the hand is off"
     _serve_until_stopped(emulator, write_rig, baud, what)
     if not quiet:
@@ -127,7 +136,7 @@ def _serve_until_stopped(emulator, write_rig: Path | None, baud: int, what: str)
             if write_rig is not None:
                 emulator.write_rig(write_rig, baud=baud)
                 out.print(f"rig file: {write_rig}", markup=False)
-            out.print(f"serving ({what}); Ctrl-C to stop", markup=False)
+            out.print(f"serving ({what}; scheduling {emulator.scheduling}); Ctrl-C to stop", markup=False)
             while emulator.alive and stops.reason is None:
                 time.sleep(0.1)
             if stops.reason is None:

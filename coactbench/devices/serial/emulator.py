@@ -41,6 +41,7 @@ import yaml
 
 from ... import __version__
 from ...rig import RigConfig
+from ..clock import Scheduling, realtime_scheduling
 from ..sim.hand import Hand
 from ..sim.world import World
 from . import sri as sri_protocol
@@ -140,8 +141,12 @@ class Emulator:
         faults: Faults | None = None,
         watchdog_ms: float = 50.0,
         on_event: Callable[[EmulatorEvent], None] | None = None,
+        rt_priority: int = 0,
     ):
         self.rig = rig
+        # the board has a processor of its own: its thread may run under SCHED_FIFO (devices/clock.py)
+        self.rt_priority = rt_priority
+        self.scheduling: Scheduling | None = None  # how the serving thread was scheduled, once it runs
         # makes the operator's hand afresh for each take (a protocol's script); None: hands off
         self.hand_script = hand_script
         self.seed = rig.sim.seed if seed is None else int(seed)
@@ -307,6 +312,11 @@ class Emulator:
                 pass
 
     def _serve(self) -> None:
+        with realtime_scheduling(self.rt_priority) as scheduling:
+            self.scheduling = scheduling
+            self._serve_scheduled()
+
+    def _serve_scheduled(self) -> None:
         try:
             while not self._stop.is_set():
                 now = time.perf_counter()
