@@ -22,9 +22,8 @@ With every nonlinearity at zero the rotor is exactly the linear part's output (i
 de/dt = -e/tau_loop from e = 0), so the linear part is the plant whatever tau_loop is;
 `sim.usm: linear` skips the rotor altogether. Stepped explicitly at physics_hz (tau_loop =
 5 ms against 0.1 ms steps), one step at a time (`step`), or a command period at a time
-(`follow`, decision 0019): without a load the rotor's recurrence is linear within each regime
-(held, moving one way, at the speed limit), so a run of steps in one regime is a closed form
-evaluated with numpy, checked step by step for the regime, and resumed where it changes.
+(`follow`, decision 0019): without a load, step's recurrence over the plant's outputs of the
+whole period in plain floats, and a stuck rotor that the period's demand never frees held at once.
 """
 
 from __future__ import annotations
@@ -38,10 +37,6 @@ from ...rig import UsmPhysics
 
 # the bandwidth factor is rounded to this before its discretisation is computed (and cached)
 _FACTOR_STEP = 1e-4
-# a closed-form run of moving steps scales by (1 - dt/tau_loop)^-k: at most this, so rounding stays ~1e-14 deg
-_MAX_GROWTH = 16.0
-# the rotor's regimes within a run of steps (follow)
-_HOLD, _MOVE, _LIMIT = 0, 1, 2
 
 
 class Rotor:
@@ -66,14 +61,8 @@ class Rotor:
         self.rate = 1.0
         self._cache: dict[float, tuple[list[list[float]], list[float]]] = {}
         self.phi, self.gamma = self._discretised(1.0)
-        # follow's tables: the powers of the moving regime's factor, and the plant's step powers per rate
+        # a stuck rotor stays stuck while its demand is within this (follow's screen); the plant's step powers per rate
         self.hold_deg_s = max(self.breakaway_deg_s, self.dead_zone_deg_s)
-        q = 1.0 - self.inv_tau * dt
-        self.run_max = max(1, int(math.log(_MAX_GROWTH) / -math.log(q))) if 0.0 < q < 1.0 else 1
-        k = np.arange(self.run_max + 1)
-        self._q = q
-        self._q_pow, self._q_inv = q**k, q ** (-k.astype(float)) if q > 0.0 else np.ones(k.size)
-        self._k = k.astype(float)
         self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._gain_shapes: dict[tuple[int, ...], np.ndarray] = {}
         self._block_maps: dict[tuple[float, int], np.ndarray] = {}
@@ -148,71 +137,53 @@ class Rotor:
             self._block_maps[key] = m
         return m
 
-    def follow(self, y_deg: np.ndarray) -> np.ndarray:
+    def follow(self, y_deg: np.ndarray) -> list[float]:
         """The rotor over len(y_deg) - 1 steps with no load, given the plant's output y_ref after
         every step (y_deg[0] is the output before the first, as step keeps it); the rotor after
         every step is returned (element 0: where it starts) and becomes the state.
 
-        The same recurrence as step: in each regime (held, moving one way below the speed limit,
-        at the limit) r[i+1] is linear in r[i], so a run of steps is one closed form; the demand
-        it gives at every step is checked against the regime, and a new run starts from the
-        first step whose regime differs (that step's state is exact: the run agrees up to it).
+        step's recurrence with no load, in plain floats: a command period is ~100 steps, and a
+        numpy call on them costs as much as a dozen steps in Python (a closed form per regime run
+        took 20-40 us a block in 2-4 runs, this 18-24 us). A stuck rotor whose demand stays within
+        the hold over the whole block is found with one numpy screen and held at once.
         """
-        n = len(y_deg) - 1
-        dt, inv_tau, dz, vmax = self.dt, self.inv_tau, self.dead_zone_deg_s, self.v_max_deg_s
-        v_ref = (y_deg[1:] - y_deg[:-1]) / dt
-        kv = v_ref * np.where(v_ref > 0.0, self.up, self.down)  # the fed-forward speed of every step
-        r = np.empty(n + 1)
-        r[0] = rotor = self.rotor_deg
-        stuck, v = self.stuck, self.speed_deg_s
-        i = 0
-        while i < n:
-            demand = float(kv[i]) + (float(y_deg[i]) - rotor) * inv_tau
-            if stuck and abs(demand) <= self.breakaway_deg_s:
-                regime, s = _HOLD, 0.0
+        dt, inv_tau, dz, vmax, brk = self.dt, self.inv_tau, self.dead_zone_deg_s, self.v_max_deg_s, self.breakaway_deg_s
+        up, down = self.up, self.down
+        r, stuck, v = self.rotor_deg, self.stuck, self.speed_deg_s
+        if stuck:
+            v_ref = (y_deg[1:] - y_deg[:-1]) / dt
+            kv = v_ref * np.where(v_ref > 0.0, up, down)
+            lag = y_deg[:-1] - r
+            demand = kv + lag * inv_tau
+            # stuck, it stays stuck while |demand| <= max(breakaway, dead band) (step: v = 0, magnitude <= 0)
+            if demand.max() <= self.hold_deg_s and demand.min() >= -self.hold_deg_s:
+                self.y_ref_deg, self.speed_deg_s = float(y_deg[-1]), 0.0
+                return [r] * len(y_deg)
+        ys = y_deg.tolist()
+        out = [r]
+        append = out.append
+        prev = ys[0]
+        for y in ys[1:]:
+            v_ref = (y - prev) / dt
+            demand = v_ref * (up if v_ref > 0.0 else down) + (prev - r) * inv_tau
+            if stuck and -brk <= demand <= brk:
+                v = 0.0
             else:
                 magnitude = abs(demand) - dz
                 if magnitude <= 0.0:
-                    regime, s = _HOLD, 0.0
+                    stuck, v = True, 0.0
                 else:
-                    s = math.copysign(1.0, demand)
-                    regime = _MOVE if magnitude < vmax else _LIMIT
-            end = min(n, i + self.run_max)
-            length = end - i
-            # each regime's run of states r[i+1 .. end], and the demand it gives at steps i+1 .. end-1;
-            # `first`: the last step still in the regime (reductions first: most runs hold throughout)
-            first = length - 1
-            if regime == _HOLD:
-                ad = np.abs(kv[i + 1 : end] + (y_deg[i + 1 : end] - rotor) * inv_tau)
-                if length > 1 and ad.max() > self.hold_deg_s:
-                    first = int((ad > self.hold_deg_s).argmax())
-                r[i + 1 : i + first + 2] = rotor
-                v = 0.0
-            else:
-                if regime == _LIMIT:
-                    run = rotor + (s * vmax * dt) * self._k[1 : length + 1]
-                else:
-                    # r[i+1] = q r[i] + f[i]: r[i+k] = q^k (r[i] + sum_l f[i+l] q^-(l+1))
-                    f = (kv[i:end] - s * dz) * dt + (inv_tau * dt) * y_deg[i:end]
-                    run = self._q_pow[1 : length + 1] * (rotor + np.cumsum(f * self._q_inv[1 : length + 1]))
-                m = s * (kv[i + 1 : end] + (y_deg[i + 1 : end] - run[:-1]) * inv_tau) - dz
-                if length > 1:
-                    if regime == _LIMIT:
-                        if m.min() < vmax:
-                            first = int((m < vmax).argmax())
-                    elif m.min() <= 0.0 or m.max() > vmax:
-                        first = int(((m <= 0.0) | (m > vmax)).argmax())
-                # steps i .. i+first are in the regime: the state after them is exact
-                r[i + 1 : i + first + 2] = run[: first + 1]
-                if regime == _LIMIT:
-                    v = s * vmax
-                else:
-                    v = s * float(m[first - 1]) if first > 0 else math.copysign(abs(demand) - dz, demand)
-                rotor = float(run[first])
-            stuck = regime == _HOLD
-            i += first + 1
-        self.rotor_deg, self.y_ref_deg, self.speed_deg_s, self.stuck = rotor, float(y_deg[-1]), v, stuck
-        return r
+                    stuck = False
+                    v = magnitude if demand > 0.0 else -magnitude
+                    if v > vmax:
+                        v = vmax
+                    elif v < -vmax:
+                        v = -vmax
+            r += v * dt
+            append(r)
+            prev = y
+        self.rotor_deg, self.y_ref_deg, self.speed_deg_s, self.stuck = r, prev, v, stuck
+        return out
 
     def reset(self, output_deg: float) -> None:
         self.rotor_deg = self.y_ref_deg = output_deg

@@ -17,14 +17,15 @@ reach, the link sliding one way, the delayed setpoint constant). Then the whole 
 exact step of the linear dynamics (matrix exponentials computed once), which is the limit
 of infinitely fine stepping (with the nonlinear rotor enabled, the link takes that step beside
 the rotor's own fine steps). Otherwise the tick is stepped at physics_hz. run_block takes a
-command period at once (decision 0019): the USM's steps with numpy (Rotor.follow), the link
-tick by tick beside them, the readings over the block, all as the per-tick path computes
-them. Everything is in SI (rad, rad/s, N*m) except the plant, which works in degrees as the
+command period at once (decision 0019): the plant's outputs in one product of cached powers,
+the rotor's steps over them (Rotor.follow), the link tick by tick beside them, the readings
+over the block, all as the per-tick path computes them. Everything is in SI (rad, rad/s, N*m) except the plant, which works in degrees as the
 driver does. The hot loop uses plain floats: numpy scalars would cost more than the physics.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import deque
 from typing import Any, ClassVar, NamedTuple
@@ -358,7 +359,7 @@ class World:
         self.u_delayed = u
         return out
 
-    def _usm_run(self, ticks: list[int], first_step: int) -> np.ndarray:
+    def _usm_run(self, ticks: list[int], first_step: int) -> list[float]:
         """The plant and the rotor over these ticks' physics steps from first_step at once
         (Rotor.follow); the rotor (deg) before and after every step. Each tick has the thermal
         drift of its start, as _advance gives it; the USM's state becomes that after the last tick."""
@@ -557,7 +558,7 @@ class World:
                     target = self.hand.target(self.steps * dt, self.link_rad, self.contact)
                 link = self._link_tick(k, target, 0.0, reach[j])
                 if link is not None:
-                    self._exact_done(k, float(r[offset + k]) * DEG + self.slip_rad, link)
+                    self._exact_done(k, r[offset + k] * DEG + self.slip_rad, link)
                 else:
                     # from here on tick by tick: the USM back to this tick's start
                     fast = False
@@ -589,7 +590,7 @@ class World:
         cons, links, w, hand_f, contact_f, slip, flags = (list(c) for c in zip(*rows))
         return self._read_block(cons, links, w, hand_f, contact_f, slip, flags)
 
-    def _hand_run(self, k: int, r_deg: np.ndarray, reach: list[float], rows: list) -> tuple[int, HandTarget | None]:
+    def _hand_run(self, k: int, r_deg: list[float], reach: list[float], rows: list) -> tuple[int, HandTarget | None]:
         """run_block's ticks of k steps with the link in the hand, for as long as each takes the link's
         exact step (_link_tick's arithmetic, written out) beside the USM's run r_deg: their states
         are appended to rows. Returns how many ticks were done, and the target the hand gave for
@@ -600,7 +601,7 @@ class World:
         slip, radius, target_of = self.slip_rad, self.radius_m, self.hand.target
         th, w, cons_prev, cw = self.link_rad, self.link_w, self.constraint_rad, self.constraint_w
         steps, contact, flag = self.steps, self.contact, self.slip_latch
-        ends = r_deg[k::k].tolist()
+        ends = r_deg[k::k]
         done, target, hand_force = 0, None, self.hand_force_n
         for m, end in enumerate(ends):
             target = target_of(steps * dt, th, contact)
@@ -645,8 +646,8 @@ class World:
         r = self._usm_run(ticks, first_step)
         slip = self.slip_rad
         k = ticks[0]
-        ends = r[k::k] if ticks.count(k) == len(ticks) else r[np.cumsum(ticks)]  # each tick's last step
-        cons = [v * DEG + slip for v in ends.tolist()]
+        ends = r[k::k] if ticks.count(k) == len(ticks) else [r[i] for i in itertools.accumulate(ticks)]
+        cons = [v * DEG + slip for v in ends]  # each tick's last step
         last = cons[-2] if len(ticks) > 1 else self.constraint_rad
         self.constraint_w = (cons[-1] - last) / (ticks[-1] * self.dt)
         self.constraint_rad = cons[-1]
@@ -721,15 +722,13 @@ class World:
         reach = abs(w) * (n_steps * self.dt) * 2.0 + 0.002
         return w == 0.0 or abs(self.link_rad - self.constraint_rad) + reach >= self.clearance_rad
 
-    def _excursions_rad(self, r_deg: np.ndarray, ticks: list[int]) -> list[float]:
-        """Per tick, how far the rotor strays from where the tick starts (rad)."""
-        k = ticks[0]
-        if all(t == k for t in ticks):
-            steps = r_deg[1:].reshape(len(ticks), k)
-            return (np.abs(steps - r_deg[:-1:k, None]).max(axis=1) * DEG).tolist()
+    def _excursions_rad(self, r_deg: list[float], ticks: list[int]) -> list[float]:
+        """Per tick, how far the rotor strays from where the tick starts (rad): max |r - r0| over its
+        steps, which is at its highest or its lowest step."""
         out, offset = [], 0
         for t in ticks:
-            out.append(float(np.abs(r_deg[offset + 1 : offset + t + 1] - r_deg[offset]).max()) * DEG)
+            r0, steps = r_deg[offset], r_deg[offset + 1 : offset + t + 1]
+            out.append(max(max(steps) - r0, r0 - min(steps)) * DEG)
             offset += t
         return out
 

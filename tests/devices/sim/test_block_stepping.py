@@ -94,3 +94,24 @@ def test_keep_takes_a_block_back_to_its_first_ticks():
     assert blocks.x == reference.x and list(blocks.pending) == list(reference.pending)
     assert (blocks._noise_i, blocks._jitter_i) == (reference._noise_i, reference._jitter_i)
     assert blocks.force_n() == reference.force_n() and blocks.usm_deg() == reference.usm_deg()
+
+
+def test_follow_is_the_steps_recurrence_exactly_given_the_plants_output():
+    """Rotor.follow on the plant's outputs that Rotor.step computed: the same rotor at every step,
+    bit for bit, through every regime (and the stuck rotor's screen that holds a block at once)."""
+    world = _world()
+    stepped, followed = world.rotor, _world().rotor
+    x, u, seen = list(world.x), 0.0, set()
+    for b, sp in enumerate(_setpoints(320)):
+        u = sp if b % 3 else u  # some blocks hold their input: the rotor settles and sticks
+        start = (stepped.rotor_deg, stepped.y_ref_deg, stepped.speed_deg_s, stepped.stuck)
+        followed.rotor_deg, followed.y_ref_deg, followed.speed_deg_s, followed.stuck = start
+        y, r = [stepped.y_ref_deg], [stepped.rotor_deg]
+        for _ in range(100):
+            r.append(stepped.step(x, u, 0.0))
+            y.append(stepped.y_ref_deg)
+        assert followed.follow(np.array(y)) == r, b
+        after = (followed.rotor_deg, followed.y_ref_deg, followed.speed_deg_s, followed.stuck)
+        assert after == (stepped.rotor_deg, stepped.y_ref_deg, stepped.speed_deg_s, stepped.stuck), b
+        seen.add("held" if start[3] and len(set(r)) == 1 else "moved")
+    assert seen == {"held", "moved"}
