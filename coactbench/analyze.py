@@ -161,11 +161,20 @@ def verify_samples(run: RunData, allow_modified: bool = False) -> str | None:
     return "its samples are not the ones recorded (their SHA-256 differs from samples_sha256): analysed as modified"
 
 
-def analyze_run(run: RunData, allow_modified: bool = False) -> RunAnalysis:
-    """Analyse a run according to its kind, once its samples are verified (verify_samples)."""
+@dataclass(frozen=True)
+class Verified:
+    """What verify_samples found of a file's samples (its warning, or None), in a check its caller made of the
+    very same bytes (e.g. `analyze FILE...`, which checks every file before analysing any)."""
+
+    warning: str | None
+
+
+def analyze_run(run: RunData, allow_modified: bool = False, *, verified: Verified | None = None) -> RunAnalysis:
+    """Analyse a run according to its kind, once its samples are verified (verify_samples; `verified`: that
+    check's outcome, when the caller has made it, so that the samples are not read and hashed twice)."""
     if run.n < 10:
         raise InputError(f"{run.path}: the run holds {run.n} samples, too few to analyse")
-    integrity = verify_samples(run, allow_modified)
+    integrity = verified.warning if verified is not None else verify_samples(run, allow_modified)
     rig = run_rig(run)
     protocol = run_protocol_model(run, rig)
     analyzed = kinds.kind_of(protocol).analyze(run, protocol, rig)

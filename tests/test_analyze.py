@@ -441,7 +441,7 @@ def test_the_light_kinds_are_analysed_without_scipy(example_run, kind):
     assert read_run(path, with_truth=False, channels=()).attrs["kind"] in LIGHT_KINDS
     code = (
         "import sys; from coactbench.commands.analyze import _analysed; "
-        f"out = _analysed(({str(path)!r}, False)); assert not isinstance(out, str), out; "
+        f"out = _analysed(({str(path)!r}, False, None)); assert not isinstance(out, str), out; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'control', 'matplotlib')))"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -453,3 +453,35 @@ def test_every_kind_costed_is_a_kind():
     from coactbench.commands.analyze import _COST_PER_SAMPLE, LIGHT_KINDS
 
     assert LIGHT_KINDS <= set(_COST_PER_SAMPLE) <= set(kinds.all_kinds())
+
+
+def test_named_files_are_hashed_once(example_run, tmp_path, monkeypatch, capsys):
+    """`analyze FILE...` verifies every file before analysing any; the analysis then trusts that check (the file
+    read again, not hashed again), unless the file changed since."""
+    import shutil
+
+    from coactbench.commands import analyze as command
+    from coactbench.errors import InputError
+    from coactbench.storage import reader
+
+    paths = []
+    for name in ("step", "wall"):
+        paths.append(tmp_path / f"{name}.h5")
+        shutil.copy(example_run(name), paths[-1])
+    scans: list[str] = []
+    real = reader._scan_samples
+    monkeypatch.setattr(reader, "_scan_samples", lambda g, n: scans.append(str(n)) or real(g, n))
+    monkeypatch.delenv("COACTBENCH_DB", raising=False)
+    assert main(["analyze", "--jobs", "1", *map(str, paths)]) == 0
+    capsys.readouterr()
+    assert len(scans) == len(paths)
+    # a file that changed after its check is checked again: here, samples edited behind a stale check
+    import h5py
+
+    run = read_run(paths[0], with_truth=False, channels=())
+    checked = command._checked(run, allow_modified=False)
+    assert checked is not None and checked.verified.warning is None
+    with h5py.File(paths[0], "r+") as f:
+        f["samples"]["command"][5] += 0.5
+    with pytest.raises(InputError, match="not the ones recorded"):
+        command._analyse_one(paths[0], False, checked)

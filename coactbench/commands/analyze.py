@@ -15,7 +15,7 @@ from ..errors import InputError, LimitFailed
 from ._render import OUTCOME_STYLE, jobs_option
 
 if TYPE_CHECKING:
-    from ..analyze import RunAnalysis
+    from ..analyze import RunAnalysis, Verified
     from ..storage import RunData
 
 # the rest is imported when the command runs, after the pool's fork server has been started (it then
@@ -36,6 +36,7 @@ class Pending:
     path: Path
     kind: str
     samples: int
+    checked: Checked | None = None  # its samples verified before any file was analysed (named files)
 
     @property
     def cost(self) -> float:
@@ -79,8 +80,36 @@ def _pending_runs(folder: Path) -> tuple[list[Pending], list[str]]:
     return pending, bad
 
 
-def _pending(run: RunData) -> Pending:
-    return Pending(run.path, str(run.attrs.get("kind", "")), run.n)
+def _pending(run: RunData, checked: Checked | None = None) -> Pending:
+    return Pending(run.path, str(run.attrs.get("kind", "")), run.n, checked)
+
+
+@dataclass(frozen=True)
+class Checked:
+    """A named file's samples as they were verified, before any file was analysed: that check's outcome, and
+    the file's size and modification time then. The analysis reads the file again; if it is still the same
+    file, its samples are not hashed a second time."""
+
+    stat: tuple[int, int]
+    verified: Verified
+
+
+def _stat(path: Path) -> tuple[int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns
+
+
+def _checked(run: RunData, allow_modified: bool) -> Checked | None:
+    """verify_samples of a named file (its error raised), and what the analysis needs to trust it later."""
+    from ..analyze import Verified, verify_samples
+
+    before = _stat(run.path)
+    warning = verify_samples(run, allow_modified)
+    after = _stat(run.path)
+    return Checked(after, Verified(warning)) if after is not None and after == before else None
 
 
 def _more_than_one_run(run_files: list[Path] | None) -> bool:
@@ -118,7 +147,6 @@ def analyze(
     n_jobs = default_jobs() if jobs is None else jobs
     if n_jobs > 1 and _more_than_one_run(run_files):
         warm_up(_PRELOAD)  # the workers' imports, while this process imports its own and checks the files
-    from ..analyze import verify_samples
     from ..storage import read_run, run_files_in
 
     bad: list[str] = []
@@ -128,8 +156,7 @@ def analyze(
         pending = []
         for path in run_files:
             run = read_run(path, with_truth=False, channels=())
-            verify_samples(run, allow_modified)
-            pending.append(_pending(run))
+            pending.append(_pending(run, _checked(run, allow_modified)))
     else:
         pending, bad = _pending_runs(Path("runs"))
     paths = [p.path for p in pending]
@@ -145,7 +172,7 @@ def analyze(
     # stops the command (the analyses after it, computed or not, are dropped): the same as one at a time
     outcomes = map_in_order(
         _analysed,
-        [(str(p.path), allow_modified) for p in pending],
+        [(str(p.path), allow_modified, p.checked) for p in pending],
         jobs=n_jobs,
         preload=_PRELOAD,
         costs=[p.cost for p in pending],
@@ -223,25 +250,27 @@ class Analysed:
     incomplete: bool
 
 
-def _analyse_one(path: Path, allow_modified: bool) -> tuple[RunData, dict, RunAnalysis]:
+def _analyse_one(path: Path, allow_modified: bool, checked: Checked | None = None) -> tuple[RunData, dict, RunAnalysis]:
     from ..analyze import analysis_document, analyze_run
     from ..storage import read_run
 
     # the analysis never looks at the simulator's truth; the samples are hashed and checked a block at a time,
     # and the kind reads the channels it uses when it uses them (a long run is never read whole)
     run = read_run(path, with_truth=False, channels=())
+    # a named file checked before: not hashed again, unless it changed since (then checked as any other)
+    verified = checked.verified if checked is not None and _stat(path) == checked.stat else None
     try:
-        analysis = analyze_run(run, allow_modified)
+        analysis = analyze_run(run, allow_modified, verified=verified)
     except ValueError as exc:
         raise InputError(f"{run.path}: cannot analyse it: {exc}") from None
     return run, analysis_document(run, analysis), analysis
 
 
-def _analysed(job: tuple[str, bool]) -> Analysed | str:
+def _analysed(job: tuple[str, bool, Checked | None]) -> Analysed | str:
     """Read and analyse one run (in a worker, or here with one job); an input problem comes back as its message."""
-    path, allow_modified = job
+    path, allow_modified, checked = job
     try:
-        run, doc, analysis = _analyse_one(Path(path), allow_modified)
+        run, doc, analysis = _analyse_one(Path(path), allow_modified, checked)
     except InputError as exc:
         return str(exc)
     return Analysed(run.path, run.status, doc, analysis.failed, analysis.incomplete)
