@@ -252,14 +252,11 @@ _READ_FIXED_S, _READ_PER_BYTE_S = 0.005, 2.5e-9
 _PRELOAD = ("coactbench.catalog.store",)
 
 
-def _reading_s(reads: list[_Read]) -> float:
-    """An estimate of the reading's time in one process, from the files' sizes."""
-    total = 0.0
-    for job in reads:
-        path = Path(job.path) / CALIBRATION_FILE if job.entry_type == "calibration" else Path(job.path)
-        st = _stat(path)
-        total += _READ_FIXED_S + (st[0] if st else 0) * _READ_PER_BYTE_S
-    return total
+def _reading_s(job: _Read) -> float:
+    """An estimate of a file's reading time, from its size."""
+    path = Path(job.path) / CALIBRATION_FILE if job.entry_type == "calibration" else Path(job.path)
+    st = _stat(path)
+    return _READ_FIXED_S + (st[0] if st else 0) * _READ_PER_BYTE_S
 
 
 def index_paths(engine: Engine, paths: Iterable[Path], *, host: str | None = None, jobs: int = 1) -> IndexReport:
@@ -283,9 +280,11 @@ def index_paths(engine: Engine, paths: Iterable[Path], *, host: str | None = Non
         indexer = _Indexer(conn, host or socket.gethostname())
         planned = [indexer.plan(entry_type, path, campaign_of) for entry_type, path in found]
         reads = [p.read for p in planned if p.read is not None]
-        if jobs > 1 and _reading_s(reads) < POOL_FROM_S:
+        costs = [_reading_s(job) for job in reads]
+        if jobs > 1 and sum(costs) < POOL_FROM_S:
             jobs = 1
-        outcomes = map_in_order(_read, reads, jobs=jobs, preload=_PRELOAD)
+        # the largest files to the pool first; this process reads from the smallest while the pool starts
+        outcomes = map_in_order(_read, reads, jobs=jobs, preload=_PRELOAD, costs=costs)
         try:
             for p in planned:
                 indexer.apply(p, next(outcomes) if p.read is not None else None)
