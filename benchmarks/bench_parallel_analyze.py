@@ -10,7 +10,12 @@ small matrices, not one slowed by OpenBLAS's threads fighting over the two cores
 `catalog index` reads the changed files on the pool only when the estimated reading is worth a pool's
 start (store.POOL_FROM_S); the third catalog line forces the pool to show what it would cost.
 
-    python benchmarks/bench_parallel_analyze.py [--runs 20] [--repeat 3]
+The machine may be shared: each figure is printed with the load average, and beside the analyze figure
+this machine's own ceiling, what two processes of pure arithmetic gain over one at that moment (about
+2.0x on an idle 2-core machine; less when something else runs). `--all-mls` adds a second, separately
+labelled figure: a folder of as many MLS runs and no step runs (the costly kind alone).
+
+    python benchmarks/bench_parallel_analyze.py [--runs 20] [--repeat 3] [--all-mls]
 """
 
 from __future__ import annotations
@@ -30,7 +35,35 @@ REPO = Path(__file__).resolve().parents[1]
 FORCED_POOL = "from coactbench.catalog import store; store.POOL_FROM_S = 0.0; from coactbench.cli import main; import sys; sys.exit(main(sys.argv[1:]))"
 
 
-def make_runs(folder: Path, n: int) -> None:
+def _spin(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i * i % 7
+    return total
+
+
+def machine_ceiling(n: int = 10_000_000) -> float:
+    """What two processes of pure Python arithmetic gain over one on this machine now: a pool's ceiling."""
+    import multiprocessing
+
+    t0 = time.perf_counter()
+    for _ in range(2):
+        _spin(n)
+    one = time.perf_counter() - t0
+    # spawn: this process starts no fork server (it would be nobody's; the commands start their own)
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        pool.map(_spin, [1, 1])  # the workers up before the clock starts
+        t0 = time.perf_counter()
+        pool.map(_spin, [n, n], chunksize=1)
+        two = time.perf_counter() - t0
+    return one / two
+
+
+def load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def make_runs(folder: Path, n: int, kinds: tuple[str, ...] = ("step", "mls")) -> None:
     from coactbench.backends import open_devices
     from coactbench.protocol import load_protocol
     from coactbench.rig import load_rig
@@ -38,10 +71,10 @@ def make_runs(folder: Path, n: int) -> None:
 
     rig = load_rig()
     folder.mkdir(parents=True)
-    protocols = {name: load_protocol(REPO / "protocols" / f"{name}.yaml", rig.config) for name in ("step", "mls")}
+    protocols = {name: load_protocol(REPO / "protocols" / f"{name}.yaml", rig.config) for name in kinds}
     for i in range(n):
-        name = ("step", "mls")[i % 2]
-        seed = i // 2 + 1
+        name = kinds[i % len(kinds)]
+        seed = i // len(kinds) + 1
         loaded = protocols[name]
         run_protocol(
             loaded, rig, open_devices("sim", rig, loaded.model, seed), folder / f"{i:02d}-{name}-{seed}.h5", seed=seed
@@ -67,6 +100,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=20)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--all-mls", action="store_true", help="also a folder of as many MLS runs (a second figure)")
     args = parser.parse_args()
     env = {k: v for k, v in os.environ.items() if k != "COACTBENCH_DB"}
     env["OPENBLAS_NUM_THREADS"] = "1"
@@ -81,27 +115,40 @@ def main() -> None:
             f"made in {time.perf_counter() - start:.1f} s; {os.cpu_count()} cores; medians of {args.repeat}"
         )
 
-        def fresh(tag: str) -> Path:
+        def fresh(tag: str, made: str = "made") -> Path:
             where = root / tag
             shutil.rmtree(where, ignore_errors=True)
-            shutil.copytree(root / "made", where / "runs")
+            shutil.copytree(root / made, where / "runs")
             return where
 
+        def analyze_figure(made: str, label: str) -> None:
+            """analyze of a fresh copy of root/made: --jobs 1 and --jobs 2 alternated, their medians, ratio, ceiling."""
+            ceiling = machine_ceiling()
+            before = load()
+            times: dict[int, list[float]] = {1: [], 2: []}
+            outputs: dict[int, tuple] = {}
+            for _ in range(args.repeat):
+                for jobs in (1, 2):
+                    where = fresh(f"analyze-{jobs}", made)
+                    took, proc = timed([*cli, "analyze", "--jobs", str(jobs)], where, env)
+                    times[jobs].append(took)
+                    outputs[jobs] = (proc.returncode, proc.stdout, proc.stderr, analyses(where / "runs"))
+            same = outputs[1] == outputs[2]
+            t1, t2 = statistics.median(times[1]), statistics.median(times[2])
+            print(
+                f"analyze {label}  --jobs 1: {t1:6.2f} s   --jobs 2: {t2:6.2f} s   ratio {t1 / t2:.2f}x (goal >= 1.7x)   "
+                f"exit {outputs[1][0]}/{outputs[2][0]}, {len(outputs[1][3])} analyses, output {'identical' if same else 'DIFFERS'}"
+            )
+            print(
+                f"    this machine's ceiling (2 processes of arithmetic against 1): {ceiling:.2f}x before, "
+                f"{machine_ceiling():.2f}x after; {before} before, {load()} after"
+            )
+
         # analyze: every run in runs/ lacking a current analysis
-        times: dict[int, list[float]] = {1: [], 2: []}
-        outputs: dict[int, tuple] = {}
-        for _ in range(args.repeat):
-            for jobs in (1, 2):
-                where = fresh(f"analyze-{jobs}")
-                took, proc = timed([*cli, "analyze", "--jobs", str(jobs)], where, env)
-                times[jobs].append(took)
-                outputs[jobs] = (proc.returncode, proc.stdout, proc.stderr, analyses(where / "runs"))
-        same = outputs[1] == outputs[2]
-        t1, t2 = statistics.median(times[1]), statistics.median(times[2])
-        print(
-            f"analyze        --jobs 1: {t1:6.2f} s   --jobs 2: {t2:6.2f} s   ratio {t1 / t2:.2f}x (goal >= 1.7x)   "
-            f"exit {outputs[1][0]}/{outputs[2][0]}, {len(outputs[1][3])} analyses, output {'identical' if same else 'DIFFERS'}"
-        )
+        analyze_figure("made", f"{args.runs} runs (step and mls)")
+        if args.all_mls:
+            make_runs(root / "made-mls", args.runs, ("mls",))
+            analyze_figure("made-mls", f"{args.runs} MLS runs, no step run (a second figure, not the goal's)")
 
         # catalog index of the analysed folder (results to record), into a new SQLite catalog each time
         analysed = root / "analyze-1"
@@ -118,6 +165,7 @@ def main() -> None:
                 if proc.returncode != 0:
                     raise SystemExit(f"catalog index --jobs {jobs} failed: {proc.stderr}")
                 rows[label].append((took, json.loads(proc.stdout)["seconds"]))
+        print(f"catalog index ({load()})")
         base = statistics.median(w for w, _ in rows["1"])
         base_index = statistics.median(s for _, s in rows["1"])
         for label, figures in rows.items():
