@@ -296,14 +296,22 @@ def _traced_peak_bytes(tmp_path, rows: int) -> tuple[int, int]:
     return peak, csv_path.stat().st_size
 
 
-def test_the_import_memory_grows_far_slower_than_the_file(tmp_path):
+def test_the_import_memory_grows_far_slower_than_the_file(tmp_path, monkeypatch):
     # read whole, every row cost some 300 bytes of Python objects (its cells as strings, its list, the
     # decoded text) on top of its 8-byte floats; streamed, only the time column grows with the file:
     # 8 bytes a row, and 8 more while its steps are checked. Both files are past the fixed cost of
-    # one block of rows (CHUNK_ROWS rows as strings, about 10 MB), which the smaller would not fill
-    small_peak, _ = _traced_peak_bytes(tmp_path, 100_000)
-    big_peak, _ = _traced_peak_bytes(tmp_path, 300_000)
-    per_row = (big_peak - small_peak) / 200_000
+    # one block of rows (CHUNK_ROWS rows as strings) and of one read (READ_BLOCK_BYTES), which the
+    # smaller would not fill. Both are made smaller than shipped so that the files can be (20 000 and
+    # 60 000 rows instead of 100 000 and 300 000: measured 4 bytes a row, 13 at the shipped sizes;
+    # with the rows gathered whole 400, with the file read whole 110).
+    import coactbench.importer as importer
+
+    monkeypatch.setattr(importer, "CHUNK_ROWS", 2048)
+    monkeypatch.setattr(importer, "READ_BLOCK_BYTES", 64 * 1024)
+    _traced_peak_bytes(tmp_path, 100)  # the modules an import loads on first use, outside the comparison
+    small_peak, _ = _traced_peak_bytes(tmp_path, 20_000)
+    big_peak, _ = _traced_peak_bytes(tmp_path, 60_000)
+    per_row = (big_peak - small_peak) / 40_000
     assert per_row < 24.0, (small_peak, big_peak, per_row)
 
 
