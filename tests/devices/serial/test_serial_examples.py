@@ -2,10 +2,13 @@
 
 Each protocol runs twice: on the simulated rig directly, and with `--device serial` against the
 emulator (its hand plays the same protocol). Both runs are analysed, and the key results must
-agree within 10 %. The serial runs take real time (about 90 s in all), so they are marked
-`realtime`. They sample at 200 Hz instead of 1000 Hz so that a busy two-core machine keeps up
-with the round trips, and get the margins of test_serial_e2e.py (a generous watchdog and host
-timeout): a stalled host neither loses its motor nor aborts for a loop overrun.
+agree within 10 %. The serial runs take real time, so they are marked `realtime`, and the two
+longest are shortened (SHORTER: the sweep from 40 s to 21 s, its first amplitude 20 deg instead of
+4, so four amplitudes are fitted before the contact at 34 deg; free motion 15 s instead of 30), some
+55 s in all instead of 90: both runs play the same shortened protocol, which is what is compared.
+They sample at 200 Hz instead of 1000 Hz so that a busy two-core machine keeps up with the round
+trips, and get the margins of test_serial_e2e.py (a generous watchdog and host timeout): a stalled
+host neither loses its motor nor aborts for a loop overrun.
 
 A stalled host still starts its ticks late, and the emulator's physics does not wait for it,
 so such a run is a different experiment: measured under load, runs with ticks 100-500 ms late
@@ -34,6 +37,12 @@ ON_SCHEDULE_S = 0.025  # five 200 Hz sample periods
 LATE_TICKS_FRACTION = 0.01  # of the ticks, later than one sample period
 TRIES = 2
 
+# per example: what is shortened (text of the protocol -> its replacement)
+SHORTER = {
+    "sweep": {"amplitudes_deg: {start: 4,": "amplitudes_deg: {start: 20,"},
+    "free": {"duration_s: 30\n": "duration_s: 15\n"},
+}
+
 # per example: the results compared, each within 10 %
 COMPARED = {
     "step": ("delay_s", "overshoot_percent", "steady_state_error_percent", "peak_time_s"),
@@ -48,6 +57,9 @@ COMPARED = {
 @pytest.mark.parametrize("name", list(COMPARED))
 def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_path):
     text = (REPO / "protocols" / f"{name}.yaml").read_text()
+    for old, new in SHORTER.get(name, {}).items():
+        assert old in text, (name, old)
+        text = text.replace(old, new)
     protocol_path = tmp_path / f"{name}.yaml"
     protocol_path.write_text(re.sub(r"(?m)^sample_hz: 1000\b", "sample_hz: 200", text))
     late = []
@@ -74,7 +86,8 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
             f"not comparable with the direct sim's: tick lateness {'; '.join(late)} ({TRIES} tries)"
         )
     direct = run_sim(tmp_path, protocol_path)
-    got, want = analyze_run(serial).results, analyze_run(direct).results
+    analysed = analyze_run(serial)
+    got, want = analysed.results, analyze_run(direct).results
     for key in COMPARED[name]:
         print(f"{name} {key}: serial {got[key].value:.5g}, direct {want[key].value:.5g}")
         assert got[key].value == pytest.approx(want[key].value, rel=0.10), key
@@ -87,7 +100,7 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
         # kept busy), 0.041 ms at 1 kHz on a busy machine; 0.3 ms leaves a shared machine its margin.
         print(f"mls delay_s: serial {got['delay_s'].value:.5g}, direct {want['delay_s'].value:.5g}")
         assert got["delay_s"].value == pytest.approx(want["delay_s"].value, abs=0.0003)
-        assert any("timed by the USM board's clock" in note for note in analyze_run(serial).notes)
+        assert any("timed by the USM board's clock" in note for note in analysed.notes)
         # what the board's clock cannot mend (readings missing where ticks were late, interpolated)
         # keeps the fit below the direct sim's 99.7 %: 98.5-99.3 % measured (90-95 % before it)
         print(f"mls fit_percent: serial {got['fit_percent'].value:.4g}, direct {want['fit_percent'].value:.4g}")
