@@ -22,7 +22,7 @@ from .devices.base import BlockSource, RigDevices, UsmFeedback, ZeroReading
 from .devices.clock import WallClock
 from .errors import DeviceError, InputError, Interrupted, RecorderFault
 from .interrupts import StopRequests
-from .kinds.base import SAFETY_KEYS, CommonProtocol
+from .kinds.base import SAFETY_KEYS, CommonProtocol, PlaySetpoints
 from .protocol import LoadedProtocol
 from .rig import Rig
 from .storage import RunWriter, check_room_for, estimated_run_bytes, os_error_reason
@@ -36,6 +36,9 @@ SLIP_QUIET_S = 0.1
 # is started only while this much is left before the tick's deadline (the clock's spin, 0.3 ms,
 # and the slice itself)
 FLUSH_SLICE_MARGIN_S = 0.0005
+# command periods a block-stepped rig takes at once under a law that reads nothing of it (_reads_nothing):
+# 100 ms at 100 Hz, so Ctrl-C is still answered within a few ms of wall time
+OPEN_LOOP_PERIODS = 10
 
 
 @dataclass
@@ -156,6 +159,13 @@ class Supervisor:
                 return False
         self._link_at_last_command = first
         return True
+
+
+def _reads_nothing(controller: Controller) -> bool:
+    """Whether the controller's setpoints never depend on the readings: an excitation kind's
+    PlaySetpoints without the integral compensation. Its setpoints for the next periods can be
+    asked for before the rig is stepped through them (the same calls, with the same answers)."""
+    return type(controller.law) is PlaySetpoints and not controller.integral
 
 
 def _contact_may_change(detector: ContactDetector, link_deg: list[float], constraint_deg: list[float]) -> bool:
@@ -477,56 +487,89 @@ class _RunLoop:
         flag or slip under way, no contact change, no limit near, Supervisor.quiet) is recorded
         as it is; any other is judged tick by tick as _ticks does, and a stop at a tick keeps the
         rig and the file at that tick (BlockSource.keep): the rows after it are never recorded.
+        A control law that reads nothing of the rig (_reads_nothing) has its setpoints for
+        OPEN_LOOP_PERIODS command periods asked for first, and the rig steps them as one block.
         """
         d, p = self.devices, self.p
         fb = d.usm.poll()
         link, force = d.link_encoder.read_deg(), d.force_sensor.read_n()
         constraint = fb.usm_deg
         sample_hz, spc, n_ticks = p.sample_hz, p.samples_per_command, self.schedule.n_ticks
-        writer = self.writer
-        append_rows, update, quiet = writer.append_rows, self.controller.update, self.supervisor.quiet
+        writer, supervisor = self.writer, self.supervisor
+        append, append_rows, update, quiet = writer.append, writer.append_rows, self.controller.update, supervisor.quiet
         wait_until = d.clock.wait_until
         detector = self.contact
-        for k0 in range(0, n_ticks, spc):
+        per_block = spc * (OPEN_LOOP_PERIODS if _reads_nothing(self.controller) else 1)
+        for k0 in range(0, n_ticks, per_block):
             if stops.reason is not None:
                 raise _StopRequested(stops.reason)
-            n = min(spc, n_ticks - k0)
             self.t = t0 = k0 / sample_hz
             late = wait_until(t0)  # the rest of the block is never late: the rig's time is virtual
-            cmd = update(k0, t0, link, constraint, force)
-            setpoint, mode = cmd.setpoint_deg, cmd.mode
-            b = blocks.run_block(k0, n, sample_hz, setpoint)
-            ts = [k / sample_hz for k in range(k0, k0 + n)]
+            periods = []  # (first tick, ticks, setpoint, mode) of each command period in the block
+            for kk in range(k0, min(n_ticks, k0 + per_block), spc):
+                cmd = update(kk, kk / sample_hz, link, constraint, force)
+                periods.append((kk, min(spc, n_ticks - kk), cmd.setpoint_deg, cmd.mode))
+            if len(periods) == 1:
+                b = blocks.run_block(k0, periods[0][1], sample_hz, periods[0][2])
+            else:
+                b = blocks.run_periods(k0, [(nn, sp) for _, nn, sp, _ in periods], sample_hz)
             usm_l, lnk_l, force_l = b.usm_deg, b.link_deg, b.force_n
+            n = len(usm_l)
+            ts = [k / sample_hz for k in range(k0, k0 + n)]
+            link_before = supervisor._link_at_last_command
             calm = (
                 self.slip is None
                 and True not in b.slip
-                and quiet(lnk_l, usm_l, setpoint, force_l, b.enabled, late)
                 and (detector is None or not _contact_may_change(detector, lnk_l, usm_l))
             )
+            for kk, nn, sp, _ in periods:
+                if not calm:
+                    break
+                a = kk - k0
+                calm = quiet(
+                    lnk_l[a : a + nn], usm_l[a : a + nn], sp, force_l[a : a + nn], b.enabled, late if a == 0 else 0.0
+                )
+            truth_l = b.truth if b.truth is not None else [None] * n
             j = 0
             try:
-                # a block that fills the writer's chunk goes row by row: its flush (and a failed write)
-                # then falls on the row where the per-tick loop's falls
-                if calm and n < writer.rows_to_chunk:
-                    # a write that fails (a flush due by wall time) stops the run at the block's last tick
-                    j = n - 1
-                    self.t, self.last_constraint, self._slip_flag = ts[-1], usm_l[-1], False
-                    append_rows(ts, setpoint, usm_l, lnk_l, force_l, mode, late, b.truth)
+                if calm:
+                    for kk, nn, sp, mode in periods:
+                        a = kk - k0
+                        if nn < writer.rows_to_chunk:
+                            # a write that fails (a flush due by wall time) stops the run at the period's last tick
+                            j = a + nn - 1
+                            self.t, self.last_constraint = ts[j], usm_l[j]
+                            append_rows(
+                                ts[a : a + nn],
+                                sp,
+                                usm_l[a : a + nn],
+                                lnk_l[a : a + nn],
+                                force_l[a : a + nn],
+                                mode,
+                                late if a == 0 else 0.0,
+                                b.truth[a : a + nn] if b.truth is not None else None,
+                            )
+                        else:  # the row that fills the chunk flushes (or fails) where the per-tick loop's does
+                            for j in range(a, a + nn):
+                                self.t, self.last_constraint = ts[j], usm_l[j]
+                                tick_late = late if j == 0 else 0.0
+                                append(ts[j], sp, usm_l[j], lnk_l[j], force_l[j], mode, tick_late, truth_l[j])
+                    self._slip_flag = False
                     if self.progress is not None and ts[-1] >= self._next_progress:
                         for i in range(n):  # not j: every row of the block is recorded by now
                             if ts[i] >= self._next_progress:
                                 self.progress(ts[i], lnk_l[i], force_l[i][self.axis])
                                 self._next_progress = ts[i] + self.progress_every_s
                 else:
-                    truth_l = b.truth if b.truth is not None else [None] * n
-                    for j in range(n):
-                        self.t = ts[j]
-                        feedback = UsmFeedback(ts[j], usm_l[j], lnk_l[j], b.enabled, False, b.slip[j], False)
-                        tick_late = late if j == 0 else 0.0
-                        self._judge(
-                            ts[j], setpoint, mode, feedback, lnk_l[j], force_l[j], tick_late, truth_l[j], j == 0
-                        )
+                    supervisor._link_at_last_command = link_before  # quiet took the periods' links
+                    for kk, nn, sp, mode in periods:
+                        for j in range(kk - k0, kk - k0 + nn):
+                            self.t = ts[j]
+                            feedback = UsmFeedback(ts[j], usm_l[j], lnk_l[j], b.enabled, False, b.slip[j], False)
+                            tick_late = late if j == 0 else 0.0
+                            self._judge(
+                                ts[j], sp, mode, feedback, lnk_l[j], force_l[j], tick_late, truth_l[j], j + k0 == kk
+                            )
             except BaseException:
                 blocks.keep(j + 1)  # the rig stops where the run stopped
                 raise

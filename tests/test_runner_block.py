@@ -137,3 +137,45 @@ def test_a_block_of_rows_writes_what_its_rows_one_by_one_write(tmp_path, stamps)
     assert a.keys() == b.keys() and len(a["samples/t"]) == 300
     for name in a:
         np.testing.assert_array_equal(b[name], a[name], err_msg=name)
+
+
+def test_a_limit_inside_several_periods_stepped_at_once_stops_both_loops_at_the_same_tick(tmp_path, builtin_rig):
+    """step plays its schedule: the block loop takes OPEN_LOOP_PERIODS command periods at once
+    (run_periods); a limit inside the block's sixth period stops both loops at the same tick."""
+    from coactbench.runner import OPEN_LOOP_PERIODS
+
+    doc = yaml.safe_load((PROTOCOLS / "step.yaml").read_text())
+    doc["hold_s"] = 0.33  # the steps fall inside a block of ten periods, not at its first tick
+    doc.setdefault("safety", {})["max_following_error_deg"] = 5.0  # the 8 deg step trips it
+    tick, block = _run_both(tmp_path, builtin_rig, yaml.safe_dump(doc), "step-limit")
+    assert tick[0].status == "aborted" and "following error" in tick[0].reason
+    spc = 10
+    assert tick[0].samples % (spc * OPEN_LOOP_PERIODS) > spc  # not in a block's first period
+    _assert_same_run(tick, block)
+    world_tick, world_block = tick[2].blocks.world, block[2].blocks.world
+    assert world_block.steps == world_tick.steps
+    assert world_block.rotor.rotor_deg == pytest.approx(world_tick.rotor.rotor_deg, abs=TRUTH_TOL)
+    assert (world_block._noise_i, world_block._jitter_i) == (world_tick._noise_i, world_tick._jitter_i)
+
+
+def test_an_excitation_kind_is_stepped_several_periods_at_once(tmp_path, builtin_rig, monkeypatch):
+    """The loop asks for run_periods under a law that reads nothing of the rig, and not under one that does."""
+    from coactbench.devices.sim.devices import SimBlocks
+
+    seen = []
+    real = SimBlocks.run_periods
+
+    def spy(self, first_tick, periods, sample_hz):
+        seen.append(len(periods))
+        return real(self, first_tick, periods, sample_hz)
+
+    monkeypatch.setattr(SimBlocks, "run_periods", spy)
+    for name, expect in (("mls", True), ("free", False)):
+        seen.clear()
+        loaded = protocol_from_text((PROTOCOLS / f"{name}.yaml").read_text(), builtin_rig.config, source=name)
+        run_protocol(
+            loaded, builtin_rig, open_devices("sim", builtin_rig, loaded.model, 0), tmp_path / f"{name}.h5", seed=0
+        )
+        assert bool(seen) == expect, name
+        if expect:
+            assert max(seen) == 10

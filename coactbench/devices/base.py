@@ -156,6 +156,12 @@ class BlockSource(Protocol):
 
     def run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockSamples: ...
 
+    def run_periods(self, first_tick: int, periods: list[tuple[int, float]], sample_hz: float) -> BlockSamples:
+        """run_block over several command periods in a row, (n_ticks, setpoint) each: each setpoint
+        sent at its period's first tick, for a control law whose setpoints do not depend on the
+        readings; keep then counts ticks from the first period's first."""
+        ...
+
     def keep(self, n_ticks: int) -> None: ...
 
 

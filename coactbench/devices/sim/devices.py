@@ -149,6 +149,10 @@ class SimBlocks:
         r = self.world.run_block(first_tick, n_ticks, sample_hz, setpoint_deg, self.force.tare_n)
         return BlockSamples(r.usm_deg, r.link_deg, r.force_n, r.slip, self.world.enabled, r.truth)
 
+    def run_periods(self, first_tick: int, periods: list[tuple[int, float]], sample_hz: float) -> BlockSamples:
+        r = self.world.run_periods(first_tick, periods, sample_hz, self.force.tare_n)
+        return BlockSamples(r.usm_deg, r.link_deg, r.force_n, r.slip, self.world.enabled, r.truth)
+
     def keep(self, n_ticks: int) -> None:
         self.world.keep(n_ticks)
 

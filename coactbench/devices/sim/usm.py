@@ -37,6 +37,11 @@ from ...rig import UsmPhysics
 
 # the bandwidth factor is rounded to this before its discretisation is computed (and cached)
 _FACTOR_STEP = 1e-4
+# plant_powers compounds the first powers step by step (a command period's 100 steps, as the
+# per-tick path does) and the rest by doubling: a run_periods block's 1000 would take 3 ms a rate
+_STEPPED_POWERS = 128
+# a rate's first table covers a run_periods block (1000 steps at 10 kHz): it is built once, not twice
+_TABLE_STEPS = 1024
 
 
 class Rotor:
@@ -111,14 +116,21 @@ class Rotor:
         [Phi^j Gamma_j] and [c Phi^j  c Gamma_j], which take [x[0], u] at once."""
         table = self._powers.get(self.rate)
         if table is None or len(table[0]) <= length:
-            n = max(length, 2 * len(table[0]) if table is not None else 0, 128)
+            n = max(length, 2 * len(table[0]) if table is not None else 0, _TABLE_STEPS)
             phi, gamma = np.array(self.phi), np.array(self.gamma)
             p = np.empty((n + 1, *phi.shape))
             g = np.empty((n + 1, gamma.size))
             p[0], g[0] = np.eye(gamma.size), 0.0
-            for j in range(n):  # the powers as the steps compound them
+            first = min(n, _STEPPED_POWERS)
+            for j in range(first):  # the powers as the steps compound them
                 p[j + 1] = phi @ p[j]
                 g[j + 1] = phi @ g[j] + gamma
+            m = first
+            while m < n:  # beyond, by doubling: Phi^(m+i) = Phi^m Phi^i, Gamma_(m+i) = Gamma_m + Phi^m Gamma_i
+                k = min(m, n - m)
+                p[m + 1 : m + k + 1] = p[m] @ p[1 : k + 1]
+                g[m + 1 : m + k + 1] = g[1 : k + 1] @ p[m].T + g[m]
+                m += k
             c = np.array(self.c)
             cp, cg = p.transpose(0, 2, 1) @ c, g @ c
             table = (p, g, cp, cg, np.concatenate([p, g[:, :, None]], axis=2), np.column_stack([cp, cg]))
@@ -162,26 +174,38 @@ class Rotor:
         ys = y_deg.tolist()
         out = [r]
         append = out.append
-        prev = ys[0]
+        prev, v_min = ys[0], -vmax
         for y in ys[1:]:
             v_ref = (y - prev) / dt
-            demand = v_ref * (up if v_ref > 0.0 else down) + (prev - r) * inv_tau
-            if stuck and -brk <= demand <= brk:
+            if v_ref > 0.0:
+                demand = v_ref * up + (prev - r) * inv_tau
+            else:
+                demand = v_ref * down + (prev - r) * inv_tau
+            prev = y
+            # step's |demand| - dead band and its sign, written out for each sign (the same floats)
+            if demand > 0.0:
+                if stuck and demand <= brk:
+                    v = 0.0
+                else:
+                    v = demand - dz
+                    if v <= 0.0:
+                        stuck, v = True, 0.0
+                    else:
+                        stuck = False
+                        if v > vmax:
+                            v = vmax
+            elif stuck and demand >= -brk:
                 v = 0.0
             else:
-                magnitude = abs(demand) - dz
-                if magnitude <= 0.0:
+                v = demand + dz
+                if v >= 0.0:
                     stuck, v = True, 0.0
                 else:
                     stuck = False
-                    v = magnitude if demand > 0.0 else -magnitude
-                    if v > vmax:
-                        v = vmax
-                    elif v < -vmax:
-                        v = -vmax
+                    if v < v_min:
+                        v = v_min
             r += v * dt
             append(r)
-            prev = y
         self.rotor_deg, self.y_ref_deg, self.speed_deg_s, self.stuck = r, prev, v, stuck
         return out
 

@@ -528,10 +528,50 @@ class World:
         setpoint: advance to the first tick, send the setpoint, read; advance to each next tick,
         read. The USM's steps are taken at once (_usm_run) while the link can step exactly
         beside them; from the first tick it cannot, the ticks are stepped as _advance does."""
-        self._due_s = None  # the clock's wait for the first tick: its steps are this block's first
-        self._snap = self._snapshot((first_tick, n_ticks, sample_hz, setpoint_deg, zero_n))
-        self._zero_n = zero_n
+        self._begin((first_tick, [(n_ticks, setpoint_deg)], sample_hz, zero_n))
+        return self._run_block(first_tick, n_ticks, sample_hz, setpoint_deg)
+
+    def _begin(self, block: tuple) -> None:
+        """A block's start: the clock's wait for its first tick (its steps are the block's first),
+        and the state keep takes it back to."""
+        self._due_s = None
+        self._snap = self._snapshot(block)
+        self._zero_n = block[3]
         self._snap_rng = {}
+
+    def run_periods(
+        self, first_tick: int, periods: list[tuple[int, float]], sample_hz: float, zero_n=(0.0, 0.0, 0.0)
+    ) -> BlockRecord:
+        """run_block over several command periods in a row, (ticks, setpoint) each, as the per-tick
+        loop sends each setpoint at its period's first tick: for a control law that does not read
+        the rig (the excitation kinds' setpoints). A still link off the hand (step, MLS,
+        multisines) takes the whole at once: the plant's response to every setpoint by
+        superposition, the rotor's steps in one run, one set of readings; else period by period."""
+        self._begin((first_tick, periods, sample_hz, zero_n))
+        n_total = sum(n for n, _ in periods)
+        ticks = self._block_ticks(first_tick, n_total, sample_hz)
+        if (
+            0 not in ticks
+            and self.enabled
+            and self.rotor is not None
+            and not self._contact_near(ticks[0])
+            and self._link_still()
+        ):
+            at, i, setpoints = self.steps, 0, []
+            for n, setpoint_deg in periods:
+                self._queue_setpoint(setpoint_deg, at + ticks[i])  # after its first tick's steps
+                setpoints += [self.setpoint_deg - self.usm_zero_deg] * n
+                at += sum(ticks[i : i + n])
+                i += n
+            return self._still_block(ticks, setpoints)
+        parts, tick = [], first_tick
+        for n, setpoint_deg in periods:
+            parts.append(self._run_block(tick, n, sample_hz, setpoint_deg))
+            tick += n
+        return BlockRecord(*([v for part in parts for v in getattr(part, f)] for f in BlockRecord._fields))
+
+    def _run_block(self, first_tick: int, n_ticks: int, sample_hz: float, setpoint_deg: float) -> BlockRecord:
+        """run_block after its snapshot (_begin)."""
         dt = self.dt
         ticks = self._block_ticks(first_tick, n_ticks, sample_hz)
         # the setpoint goes out after the first tick's steps; it reaches the plant a delay later
@@ -639,7 +679,7 @@ class World:
         the base's None), at rest; its exact step is then the identity (_link_tick)."""
         return not self.hand.link_attached and self.link_w == 0.0 and type(self.hand).target is Hand.target
 
-    def _still_block(self, ticks: list[int]) -> BlockRecord:
+    def _still_block(self, ticks: list[int], setpoints: list[float] | None = None) -> BlockRecord:
         """run_block with the link still (_link_still) and every tick stepping: the USM's steps at
         once, and each tick's end state as _exact_done leaves it, without a tick loop."""
         first_step = self.steps
@@ -657,7 +697,7 @@ class World:
         self.t_s = self.steps * self.dt
         flags = [self.slip_latch] + [False] * (len(ticks) - 1)
         self.slip_latch = False
-        return self._read_block(cons, self.link_rad, 0.0, 0.0, 0.0, self.slip_rad, flags)
+        return self._read_block(cons, self.link_rad, 0.0, 0.0, 0.0, self.slip_rad, flags, setpoints)
 
     def _block_ticks(self, first_tick: int, n_ticks: int, sample_hz: float) -> list[int]:
         """The physics steps of each tick, as advance_to counts them (a tick whose end rounds to a
@@ -684,7 +724,7 @@ class World:
         """Take the last run_block back to the state after its first n_ticks ticks (a stop there):
         the world, the hand and the random streams as the per-tick loop would have left them."""
         assert self._snap is not None
-        state, rotor, hand, hand_vars, (first_tick, _, sample_hz, setpoint_deg, zero_n) = self._snap
+        state, rotor, hand, hand_vars, (first_tick, periods, sample_hz, zero_n) = self._snap
         rng_states = self._snap_rng
         self.__dict__.clear()
         self.__dict__.update(state)
@@ -696,8 +736,15 @@ class World:
             self.rng.bit_generator.state = rng_states["force"]
         if "jitter" in rng_states:
             self._jitter_rng.bit_generator.state = rng_states["jitter"]
-        if n_ticks > 0:
-            self.run_block(first_tick, n_ticks, sample_hz, setpoint_deg, zero_n)
+        kept, left = [], n_ticks
+        for n, setpoint_deg in periods:  # the periods the stop reached, the last cut at the stop
+            if left > 0:
+                kept.append((min(n, left), setpoint_deg))
+                left -= n
+        if len(kept) == 1:
+            self.run_block(first_tick, kept[0][0], sample_hz, kept[0][1], zero_n)
+        elif kept:
+            self.run_periods(first_tick, kept, sample_hz, zero_n)
         self._snap = None
 
     def _snapshot(self, block: tuple) -> tuple:
@@ -732,11 +779,14 @@ class World:
             offset += t
         return out
 
-    def _read_block(self, cons: list[float], link, w, hand_f, contact_f, slip, flags: list[bool]) -> BlockRecord:
+    def _read_block(
+        self, cons: list[float], link, w, hand_f, contact_f, slip, flags: list[bool], setpoints=None
+    ) -> BlockRecord:
         """The sensors over a block's ticks, as usm_deg, link_deg and force_n read them tick by tick
         (the same arithmetic, the same random draws in the same order); the states per tick, as
         lists, or one float for a state that holds over the block. Plain floats: a block is ten
-        or so ticks, where a numpy call costs more than the Python loop."""
+        or so ticks, where a numpy call costs more than the Python loop. setpoints: the truth's
+        setpoint at each tick (run_periods), else the one held over the block."""
         n = len(flags)
         jitter = self._jitter_draws(n)
         usm = self._encoder_list(cons, self.usm_zero_deg, self.usm_res_deg, self.usm_enc, jitter[0])
@@ -753,7 +803,10 @@ class World:
         if not any(isinstance(x, list) for x in (link, w, hand_f, contact_f, slip)):
             # the still link: only the constraint moves
             lk, wd, sd = link / DEG - lz, w / DEG, slip / DEG
-            truth = [(lk, c / DEG - uz, wd, hand_f, contact_f, sd, sp) for c in cons]
+            if setpoints is None:
+                truth = [(lk, c / DEG - uz, wd, hand_f, contact_f, sd, sp) for c in cons]
+            else:
+                truth = [(lk, c / DEG - uz, wd, hand_f, contact_f, sd, s) for c, s in zip(cons, setpoints)]
         else:
             links = link if isinstance(link, list) else [link] * n
             per_tick = [x if isinstance(x, list) else [x] * n for x in (w, hand_f, contact_f, slip)]
@@ -761,6 +814,8 @@ class World:
                 (lk / DEG - lz, c / DEG - uz, v / DEG, h, f, s / DEG, sp)
                 for lk, c, v, h, f, s in zip(links, cons, *per_tick)
             ]
+            if setpoints is not None:
+                truth = [(*row[:6], s) for row, s in zip(truth, setpoints)]
         return BlockRecord(usm, link_deg, self._force_list(hand_f, n), flags, truth)
 
     def _jitter_draws(self, n_ticks: int) -> list[list[float] | None]:

@@ -115,3 +115,42 @@ def test_follow_is_the_steps_recurrence_exactly_given_the_plants_output():
         assert after == (stepped.rotor_deg, stepped.y_ref_deg, stepped.speed_deg_s, stepped.stuck), b
         seen.add("held" if start[3] and len(set(r)) == 1 else "moved")
     assert seen == {"held", "moved"}
+
+
+def test_several_periods_at_once_are_the_periods_one_by_one():
+    """World.run_periods (a law that reads nothing of the rig): the readings of run_block period by
+    period, the same draws in the same order, the USM's state within TOL_DEG after each block."""
+    one, many = _world(), _world()
+    setpoints = _setpoints(400)
+    for b0 in range(0, 400, 10):
+        periods = [(10, sp) for sp in setpoints[b0 : b0 + 10]]
+        rows = [one.run_block((b0 + m) * 10, 10, 1000.0, sp) for m, (_, sp) in enumerate(periods)]
+        r = many.run_periods(b0 * 10, periods, 1000.0)
+        assert r.usm_deg == [v for row in rows for v in row.usm_deg], b0
+        assert r.link_deg == [v for row in rows for v in row.link_deg], b0
+        assert r.force_n == [v for row in rows for v in row.force_n], b0
+        assert r.slip == [v for row in rows for v in row.slip], b0
+        np.testing.assert_allclose(r.truth, [v for row in rows for v in row.truth], rtol=0, atol=TOL_DEG)
+        assert many.rotor.rotor_deg == pytest.approx(one.rotor.rotor_deg, abs=TOL_DEG), b0
+        assert many.rotor.stuck == one.rotor.stuck, b0
+        assert many.x == pytest.approx(one.x, abs=TOL_DEG)
+        assert list(many.pending) == list(one.pending) and many.steps == one.steps
+
+
+def test_keep_takes_several_periods_back_to_a_tick_inside_them():
+    reference, blocks = _world(), _world()
+    setpoints = _setpoints(40)
+    for b, sp in enumerate(setpoints[:30]):
+        reference.run_block(b * 10, 10, 1000.0, sp)
+        blocks.run_block(b * 10, 10, 1000.0, sp)
+    for m, sp in enumerate(setpoints[30:34]):
+        reference.run_block(300 + m * 10, 10, 1000.0, sp)
+    reference.run_block(340, 7, 1000.0, setpoints[34])
+    blocks.run_periods(300, [(10, sp) for sp in setpoints[30:40]], 1000.0)
+    blocks.keep(47)
+    assert blocks.steps == reference.steps
+    assert blocks.rotor.rotor_deg == pytest.approx(reference.rotor.rotor_deg, abs=TOL_DEG)
+    assert blocks.x == pytest.approx(reference.x, abs=TOL_DEG)
+    assert list(blocks.pending) == list(reference.pending)
+    assert (blocks._noise_i, blocks._jitter_i) == (reference._noise_i, reference._jitter_i)
+    assert blocks.force_n() == reference.force_n() and blocks.usm_deg() == reference.usm_deg()
