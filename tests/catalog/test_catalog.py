@@ -36,11 +36,24 @@ def _fleet(folder, n=200):
     return paths
 
 
-def test_two_hundred_runs_index_once_then_are_skipped(catalog, tmp_path):
-    _fleet(tmp_path / "runs")
-    first = index_paths(catalog, [tmp_path / "runs"])
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory):
+    """_fleet's 200 runs, written once for the module's tests, which only read them (indexing reads a file; the
+    catalog is each test's own): 200 run files cost some 7 s of CPU."""
+    return _fleet(tmp_path_factory.mktemp("fleet") / "runs")
+
+
+# the fleet's tests on one xdist worker, beside the PostgreSQL ones, so that it is written once (decision 0018)
+on_the_fleets_worker = pytest.mark.xdist_group("postgresql")
+
+
+@on_the_fleets_worker
+def test_two_hundred_runs_index_once_then_are_skipped(catalog, fleet):
+    folder = fleet[0].parent
+    assert len(list(folder.glob("*.h5"))) == 200
+    first = index_paths(catalog, [folder])
     assert (len(first.added), len(first.updated), first.skipped, first.problems) == (200, 0, 0, [])
-    again = index_paths(catalog, [tmp_path / "runs"])
+    again = index_paths(catalog, [folder])
     assert (len(again.added), len(again.updated), again.skipped) == (0, 0, 200)
     with catalog.connect() as conn:
         assert conn.execute(sa.select(sa.func.count()).select_from(schema.entries)).scalar() == 200
@@ -76,10 +89,10 @@ def test_a_new_analysis_updates_the_entry(catalog, tmp_path):
     assert find(catalog, Filters(result="dc_gain"))[0]["result_value"] == 0.9
 
 
-def test_find_filters_by_rig_kind_status_operator_dates_and_result_range(catalog, tmp_path):
-    _fleet(tmp_path / "runs", 30)
-    write_run(tmp_path / "runs" / "aborted.h5", status="aborted", operator="cy", started_utc="2026-03-01T00:00:00Z")
-    index_paths(catalog, [tmp_path / "runs"])
+@on_the_fleets_worker
+def test_find_filters_by_rig_kind_status_operator_dates_and_result_range(catalog, fleet, tmp_path):
+    aborted = write_run(tmp_path / "aborted.h5", status="aborted", operator="cy", started_utc="2026-03-01T00:00:00Z")
+    index_paths(catalog, [*fleet[:30], aborted])  # the fleet's first 30 runs: _fleet(folder, 30)
     assert {r["rig_id"] for r in find(catalog, Filters(rig="rig-b"))} == {"rig-b"}
     assert len(find(catalog, Filters(kind="step"))) == 10
     assert [r["operator"] for r in find(catalog, Filters(status="aborted"))] == ["cy"]
