@@ -165,21 +165,20 @@ def test_an_interrupted_run_is_shown_as_such(analyzed_runs):
     assert '<span class="status-bad">interrupted</span>' in page and "did not complete" in page
 
 
-def test_same_runs_give_the_same_html_apart_from_the_creation_time(analyzed_runs, tmp_path):
-    # two separate processes: matplotlib's SVG ids would differ between processes without a fixed salt
-    outs = []
-    for k in range(2):
-        out = tmp_path / f"r{k}.html"
-        done = subprocess.run(
-            [sys.executable, "-m", "coactbench.cli", "report", *(str(analyzed_runs[n]) for n in ORDER), "-o", str(out)],
-            check=False,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-        assert done.returncode in (0, 3), done.stderr
-        outs.append(out.read_text(encoding="utf-8"))
-    assert len(CREATED.findall(outs[0])) == 1
+def test_same_runs_give_the_same_html_apart_from_the_creation_time(analyzed_runs, five_run_report, tmp_path):
+    # two separate processes (matplotlib's SVG ids would differ between processes without a fixed salt):
+    # the session's report, made in this one by the same command on the same files, and one made in another
+    out = tmp_path / "again.html"
+    done = subprocess.run(
+        [sys.executable, "-m", "coactbench.cli", "report", *(str(analyzed_runs[n]) for n in ORDER), "-o", str(out)],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode in (0, 3), done.stderr
+    outs = [five_run_report["html"], out.read_text(encoding="utf-8")]
+    assert len(CREATED.findall(outs[0])) == 1 and len(CREATED.findall(outs[1])) == 1
     a, b = (CREATED.sub("<time></time>", o) for o in outs)
     assert a == b
 
