@@ -42,6 +42,8 @@ _FACTOR_STEP = 1e-4
 _STEPPED_POWERS = 128
 # a rate's first table covers a run_periods block (1000 steps at 10 kHz): it is built once, not twice
 _TABLE_STEPS = 1024
+# block_map's cache holds at most this many (rate, length, changes): a few per rate in the examples
+_BLOCK_MAPS = 512
 
 
 class Rotor:
@@ -70,7 +72,7 @@ class Rotor:
         self.hold_deg_s = max(self.breakaway_deg_s, self.dead_zone_deg_s)
         self._powers: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._gain_shapes: dict[tuple[int, ...], np.ndarray] = {}
-        self._block_maps: dict[tuple[float, int], np.ndarray] = {}
+        self._block_maps: dict[tuple[float, int, tuple[int, ...]], np.ndarray] = {}
 
     def _discretised(self, rate: float) -> tuple[list[list[float]], list[float]]:
         cached = self._cache.get(rate)
@@ -137,15 +139,25 @@ class Rotor:
             self._powers[self.rate] = table
         return table
 
-    def block_map(self, length: int) -> np.ndarray:
-        """For the current rate: the (length + n) x (n + 1) matrix that takes [x[0], u] (a held u) to the
-        plant's outputs after steps 1 .. length and its state after the last, [c Phi^j  c Gamma_j]
-        stacked on [Phi^length  Gamma_length]: one product per block instead of two (cached)."""
-        key = (self.rate, length)
+    def block_map(self, length: int, changes: tuple[int, ...] = ()) -> np.ndarray:
+        """For the current rate: the matrix that takes [x[0], u, du_1 .. du_m] (u held from step 0, and
+        moved by du_i from step changes[i] on) to the plant's outputs after steps 1 .. length and its
+        state after the last: [c Phi^j  c Gamma_j] stacked on [Phi^length  Gamma_length], and for a
+        move at step c the step response from c, c Gamma_(j-c), over Gamma_(length-c) (linearity).
+        One product per block (cached: a block's changes fall at the same steps, the setpoint's
+        delay after each command tick)."""
+        key = (self.rate, length, changes)
         m = self._block_maps.get(key)
         if m is None:
-            _, _, _, _, pu, cpu = self.plant_powers(length)
-            m = np.ascontiguousarray(np.vstack([cpu[1 : length + 1], pu[length]]))
+            _, g, _, cg, pu, cpu = self.plant_powers(length)
+            m = np.zeros((length + g.shape[1], pu.shape[2] + len(changes)))
+            m[:length, : pu.shape[2]] = cpu[1 : length + 1]
+            m[length:, : pu.shape[2]] = pu[length]
+            for i, c in enumerate(changes):
+                m[c:length, pu.shape[2] + i] = cg[1 : length - c + 1]
+                m[length:, pu.shape[2] + i] = g[length - c]
+            if len(self._block_maps) >= _BLOCK_MAPS:
+                self._block_maps.clear()
             self._block_maps[key] = m
         return m
 

@@ -386,17 +386,16 @@ class World:
         if len(changes) == 1:
             # one discretisation over the block: the output is the held input's response plus,
             # for each change of the delayed setpoint at step c, the step response from c (linearity)
-            _, g, _, cg, _, _ = rotor.plant_powers(n)
-            # the outputs after each step and the state after the last, from [x, u] in one product
-            out = rotor.block_map(n) @ [*self.x, u]
-            y[1:] = out[:n]
-            x = out[n:]
+            u0, steps, moves = u, [], []  # where the delayed setpoint changes within the block, and by how much
             while pending and pending[0][0] < s0 + n:
                 c, value = pending.popleft()
-                c -= s0
-                y[c + 1 :] += cg[1 : n - c + 1] * (value - u)
-                x += g[n - c] * (value - u)
+                steps.append(c - s0)
+                moves.append(value - u)
                 u = value
+            # the outputs after each step and the state after the last, from [x, u, the moves] in one product
+            out = rotor.block_map(n, tuple(steps)) @ [*self.x, u0, *moves]
+            y[1:] = out[:n]
+            x = out[n:]
         else:
             x = self._plant_segments(y, s0, n, changes)
             u = self.u_delayed
