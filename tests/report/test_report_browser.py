@@ -56,9 +56,23 @@ def _layout(page, tmp_path, width: int) -> dict:
     return seen["value"]
 
 
+@pytest.fixture(scope="module")
+def layout_at(five_run_report, tmp_path_factory):
+    """layout_at(width) -> _layout of the five-run report at that width, measured once (a Chromium each) for the
+    module's tests, which only read it."""
+    measured: dict[int, dict] = {}
+
+    def get(width: int) -> dict:
+        if width not in measured:
+            measured[width] = _layout(five_run_report["path"], tmp_path_factory.mktemp(f"layout-{width}"), width)
+        return measured[width]
+
+    return get
+
+
 @pytest.mark.parametrize("width", [1280, 400, 360])
-def test_the_page_never_scrolls_sideways_and_the_verdicts_are_on_screen(five_run_report, tmp_path, width):
-    layout = _layout(five_run_report["path"], tmp_path, width)
+def test_the_page_never_scrolls_sideways_and_the_verdicts_are_on_screen(layout_at, width):
+    layout = layout_at(width)
     assert layout["viewport"] == width
     assert layout["scroll_width"] <= width, layout["scroll_width"]
     # the summary reflows on a phone: every verdict is on screen, none is scrolled off to the right
@@ -68,9 +82,8 @@ def test_the_page_never_scrolls_sideways_and_the_verdicts_are_on_screen(five_run
     print(f"\n{width} px: scrollWidth {layout['scroll_width']}")
 
 
-def test_every_figures_smallest_text_is_at_least_9_px_at_1280_and_legible_at_400(five_run_report, tmp_path):
-    wide = _layout(five_run_report["path"], tmp_path, 1280)
-    narrow = _layout(five_run_report["path"], tmp_path, 400)
+def test_every_figures_smallest_text_is_at_least_9_px_at_1280_and_legible_at_400(layout_at):
+    wide, narrow = layout_at(1280), layout_at(400)
     assert len(wide["figures"]) == sum(FIGURES.values()) == len(narrow["figures"])
     for f in wide["figures"]:
         assert f["texts"] > 5 and f["smallest"] >= 9.0, f
