@@ -576,7 +576,7 @@ def limit_cycle(
     per_command = max(1, round(loop.command_period_s / step_s))
     per_sample = max(1, round(1.0 / (sample_hz * step_s)))
     read_lag = round(loop.measurement_delay_s / step_s)
-    delay = [0.0] * (round(loop.plant_delay_s / step_s) + 1)  # the setpoint's way into the USM
+    delay = [0.0] * round(loop.plant_delay_s / step_s)  # the setpoint's way into the USM: a FIFO of steps
     compliance_m_per_n = 1.0 / k_h + 1.0 / k_w
     push_s = press.force_n / press.ramp_n_per_s
     n_steps = int(math.ceil(window_s[1] / step_s)) + 1
