@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -56,10 +57,35 @@ def builtin_run(tmp_path_factory, builtin_rig):
     return _runs_of(tmp_path_factory.mktemp("builtin_runs"), builtin_rig)
 
 
+REALTIME_GROUP = "realtime"
+# niceness of an xdist worker once it runs a test that is not real-time (docs/decisions/0018)
+CPU_WORKER_NICE = 10
+
+
+def _is_xdist_worker(config) -> bool:
+    return hasattr(config, "workerinput")  # xdist sets it on its workers (and sets numprocesses to None there)
+
+
 def pytest_collection_modifyitems(config, items):
-    """Under pytest-xdist (.ci/run's -n), the real-time tests first: they mostly wait on the clock, so they
-    are started early, beside the rest, instead of ending the run on one worker (docs/decisions/0018).
-    A plain `pytest` keeps the files' order."""
-    if not getattr(config.option, "numprocesses", None):
+    """Under pytest-xdist (.ci/run's -n), the real-time tests are one group (`--dist loadgroup`): one worker runs
+    them one after the other, mostly waiting on the clock, while the others take the CPU-bound tests
+    (docs/decisions/0018). A plain `pytest` keeps the files' order and adds nothing."""
+    if not _is_xdist_worker(config):
         return
-    items.sort(key=lambda item: item.get_closest_marker("realtime") is None)  # stable: the rest keep their order
+    for item in items:
+        if item.get_closest_marker("realtime") is not None:
+            item.add_marker(pytest.mark.xdist_group(REALTIME_GROUP))
+
+
+_niced = False
+
+
+def pytest_runtest_setup(item):
+    """An xdist worker lowers its priority (and its children's) before its first test that is not real-time, so
+    that the real-time runs keep their schedule beside the CPU-bound tests; a worker never raises it again, so
+    the real-time group runs first on its worker, and a plain `pytest` is left as it is."""
+    global _niced
+    if _niced or not _is_xdist_worker(item.config) or item.get_closest_marker("realtime") is not None:
+        return
+    os.nice(CPU_WORKER_NICE)
+    _niced = True
