@@ -147,11 +147,15 @@ class Supervisor:
         lim = self.limits
         if not enabled or not link_deg or late_s > self.max_tick_late_s:
             return False
-        if max(map(abs, link_deg)) > lim.angle_range_deg or max(map(abs, constraint_deg)) > lim.angle_range_deg:
+        # |x| > limit at some tick is the largest x above it or the smallest below -limit, and
+        # setpoint - c is largest at the smallest c (rounding keeps the order): the same verdicts
+        angle, cons_lo, cons_hi = lim.angle_range_deg, min(constraint_deg), max(constraint_deg)
+        if max(link_deg) > angle or min(link_deg) < -angle or cons_hi > angle or cons_lo < -angle:
             return False
-        if max(fx * fx + fy * fy + fz * fz for fx, fy, fz in force_n) > self._max_force_sq:
+        if max([fx * fx + fy * fy + fz * fz for fx, fy, fz in force_n]) > self._max_force_sq:
             return False
-        if max(abs(setpoint_deg - c) for c in constraint_deg) > lim.max_following_error_deg:
+        error = lim.max_following_error_deg
+        if setpoint_deg - cons_lo > error or setpoint_deg - cons_hi < -error:
             return False
         first = link_deg[0]
         if self._link_at_last_command is not None:

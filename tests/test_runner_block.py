@@ -179,3 +179,33 @@ def test_an_excitation_kind_is_stepped_several_periods_at_once(tmp_path, builtin
         assert bool(seen) == expect, name
         if expect:
             assert max(seen) == 10
+
+
+def test_the_supervisors_screen_of_a_block_is_its_check_at_every_tick():
+    """Supervisor.quiet (min and max over the block) against Supervisor.check tick by tick, near every limit."""
+    from coactbench.devices.base import UsmFeedback
+    from coactbench.runner import EffectiveSafety, SafetyTrip, Supervisor
+
+    limits = EffectiveSafety(max_force_n=5.0, max_speed_deg_s=300.0, angle_range_deg=60.0, max_following_error_deg=2.0)
+    rng = np.random.default_rng(2)
+    verdicts = set()
+    for _ in range(3000):
+        scale = rng.choice([0.5, 1.0, 1.02])  # inside, at and just past the limits
+        link = (rng.uniform(-1, 1, 10) * 60.0 * scale).tolist()
+        cons = (np.array(link) * 0 + rng.uniform(-1, 1) * 60.0 * scale + rng.normal(0, 0.3, 10)).tolist()
+        setpoint = cons[0] + float(rng.uniform(-1, 1)) * 2.0 * scale
+        force = [tuple(v) for v in (rng.normal(0, 1, (10, 3)) * 2.9 * scale).tolist()]
+        screen, ticks = Supervisor(limits, 100.0, None), Supervisor(limits, 100.0, None)
+        screen._link_at_last_command = ticks._link_at_last_command = link[0] - float(rng.uniform(-3.1, 3.1))
+        quiet = screen.quiet(link, cons, setpoint, force, True, 0.0)
+        try:
+            for j in range(10):
+                ticks.check(link[j], cons[j], setpoint, force[j], 0.0, UsmFeedback(0.0, cons[j], link[j], True), j == 0)
+            passed = True
+        except SafetyTrip:
+            passed = False
+        assert quiet == passed
+        verdicts.add(quiet)
+        if quiet:
+            assert screen._link_at_last_command == ticks._link_at_last_command
+    assert verdicts == {True, False}
