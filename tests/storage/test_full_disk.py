@@ -9,6 +9,8 @@ mid-run, as when something else fills it.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import resource
 import signal
@@ -59,6 +61,15 @@ def reference(tmp_path_factory):
     return read_run(out)
 
 
+def _show(path: Path, *args: str) -> str:
+    """What `coactbench show PATH ARGS` prints (it must exit 0)."""
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = main(["show", str(path), *args])
+    assert code == 0, printed.getvalue()
+    return printed.getvalue()
+
+
 def _check_faulted(out: Path, proc: subprocess.CompletedProcess, reference, reason: str) -> int:
     """The checks every full-disk run must pass; returns the number of samples kept."""
     assert proc.returncode == 1, proc.stderr  # a recorder fault, not a crash in HDF5's teardown (-11)
@@ -83,16 +94,13 @@ def _check_faulted(out: Path, proc: subprocess.CompletedProcess, reference, reas
     assert run.attrs["samples_sha256"] == run.computed_samples_sha256()
     # the safe stop after the fault is in its events, recorded where no new disk space was needed
     assert any(e.code == "safe_stop" and e.level == "info" for e in run.events)
-    # `show` reports the fault: the status, the reason, and what the file holds
-    shown = subprocess.run([sys.executable, "-m", "coactbench.cli", "show", str(out)], capture_output=True, text=True)
-    assert shown.returncode == 0, shown.stderr
-    flat = " ".join(shown.stdout.replace("│", " ").split())
+    # `show` reports the fault: the status, the reason, and what the file holds (in this process: what it prints
+    # does not depend on the process, and a `show` subprocess costs its start-up, twice per faulted run)
+    shown = _show(out)
+    flat = " ".join(shown.replace("│", " ").split())
     assert "failed" in flat and f"recorder fault: cannot write the run file ({reason})" in flat
     assert f"the file holds the {n} samples" in flat
-    js = subprocess.run(
-        [sys.executable, "-m", "coactbench.cli", "show", str(out), "--json"], capture_output=True, text=True
-    )
-    assert '"recorder_fault": "the file holds the' in js.stdout
+    assert '"recorder_fault": "the file holds the' in _show(out, "--json")
     return n
 
 
