@@ -433,6 +433,13 @@ class World:
         return x
 
     def _step_fine(self, n_steps: int, target) -> None:
+        """A tick of n_steps physics steps one at a time: the contact, the slip, the link's friction."""
+        if self.enabled and self.rotor is not None and self.n == 2:
+            self._step_fine_rotor(n_steps, target)
+        else:
+            self._step_fine_any(n_steps, target)
+
+    def _step_fine_any(self, n_steps: int, target) -> None:
         dt, inv_j = self.dt, 1.0 / self.inertia
         (phi, gamma), c, x, nx = self._plant(1), self.c, self.x, self.n
         pending = self.pending
@@ -508,6 +515,113 @@ class World:
             else:
                 w = 0.0
             th += w * dt
+        self.x = x
+        self.u_delayed = u
+        self.link_rad, self.link_w = th, w
+        self.slip_rad = slip
+        self.constraint_w = (c_prev - self.constraint_rad) / (n_steps * dt)
+        self.constraint_rad = c_prev
+        self.hand_force_n = tau_h / self.radius_m
+        self.contact_force_n = -tau_c / self.radius_m
+        self.contact = contact
+        self.slip_latch = self.slip_latch or slipping
+
+    def _step_fine_rotor(self, n_steps: int, target) -> None:
+        """_step_fine with the USM enabled, the rotor on and the paper's two-state plant: Rotor.step
+        written out in the loop with its state in locals (the same floats in the same order;
+        the wall's contact ticks are all fine steps, and the call and attribute traffic was half
+        of each step's cost)."""
+        dt, inv_j = self.dt, 1.0 / self.inertia
+        x = self.x
+        pending = self.pending
+        # a detached link (step, mls) never meets the constraint
+        clr = self.clearance_rad if self.hand.link_attached else math.inf
+        kc, bc = self.k_contact, self.b_contact
+        kh, bh = self.k_hand, self.b_hand
+        hold, fric_imp = self.holding_n_m, self.friction_n_m * dt * inv_j
+        visc = 1.0 / (1.0 + dt * self.viscous_n_m_s * inv_j)
+        th, w = self.link_rad, self.link_w
+        slip = self.slip_rad
+        c_prev = self.constraint_rad
+        u = self.u_delayed
+        s0 = self.steps
+        tgt_p = target.position_rad if target is not None else 0.0
+        tgt_v = target.velocity_rad_s if target is not None else 0.0
+        holding_hand = target is not None
+        tau_h = tau_c = 0.0
+        contact = slipping = False
+        rotor = self.rotor
+        assert rotor is not None and self.n == 2
+        (p00, p01), (p10, p11) = rotor.phi
+        g0, g1 = rotor.gamma
+        c0, c1 = rotor.c
+        gain, up, down, inv_tau = rotor.gain, rotor.up, rotor.down, rotor.inv_tau
+        breakaway, dead_zone, stall, v_max = (
+            rotor.breakaway_deg_s,
+            rotor.dead_zone_deg_s,
+            rotor.stall,
+            rotor.v_max_deg_s,
+        )
+        copysign = math.copysign
+        x0, x1 = x
+        r, y_prev, stuck, v = rotor.rotor_deg, rotor.y_ref_deg, rotor.stuck, rotor.speed_deg_s
+        for i in range(n_steps):
+            while pending and pending[0][0] <= s0 + i:
+                u = pending.popleft()[1]
+            # Rotor.step(x, u, load) with load = -tau_c, the constraint bearing the link's reaction
+            x0, x1 = p00 * x0 + p01 * x1 + g0 * u, p10 * x0 + p11 * x1 + g1 * u
+            y_ref = gain * (c0 * x0 + c1 * x1)
+            v_ref = (y_ref - y_prev) / dt
+            demand = v_ref * (up if v_ref > 0.0 else down) + (y_prev - r) * inv_tau
+            if stuck and abs(demand) <= breakaway:
+                v = 0.0
+            else:
+                magnitude = abs(demand) - dead_zone
+                stuck = magnitude <= 0.0
+                v = 0.0 if stuck else copysign(magnitude, demand)
+            load = -tau_c
+            if v * load < 0.0:  # the load opposes the motion: the speed-torque line droops
+                v *= max(0.0, 1.0 - abs(load) / stall)
+            v = min(max(v, -v_max), v_max)
+            r += v * dt
+            y_prev = y_ref
+            cons = r * DEG + slip
+            cons_w = (cons - c_prev) / dt
+            # contact over the clearance, compressive only
+            gap = th - cons
+            tau_c = 0.0
+            if gap > clr:
+                tau_c = -(kc * (gap - clr) + bc * (w - cons_w))
+                if tau_c > 0.0:
+                    tau_c = 0.0
+            elif gap < -clr:
+                tau_c = -(kc * (gap + clr) + bc * (w - cons_w))
+                if tau_c < 0.0:
+                    tau_c = 0.0
+            if tau_c != 0.0:
+                contact = True
+                if tau_c > hold or tau_c < -hold:
+                    # the USM is back-driven: the constraint gives way so the torque stays at hold
+                    lim = hold if tau_c > 0 else -hold
+                    excess = (tau_c - lim) / kc
+                    slip -= excess
+                    cons -= excess
+                    tau_c = lim
+                    slipping = True
+            c_prev = cons
+            if holding_hand:
+                tau_h = kh * (tgt_p + tgt_v * (i * dt) - th) + bh * (tgt_v - w)
+            # link: explicit forces, implicit viscous and Coulomb friction
+            w_free = (w + dt * inv_j * (tau_h + tau_c)) * visc
+            if w_free > fric_imp:
+                w = w_free - fric_imp
+            elif w_free < -fric_imp:
+                w = w_free + fric_imp
+            else:
+                w = 0.0
+            th += w * dt
+        x[0], x[1] = x0, x1
+        rotor.rotor_deg, rotor.y_ref_deg, rotor.stuck, rotor.speed_deg_s = r, y_prev, stuck, v
         self.x = x
         self.u_delayed = u
         self.link_rad, self.link_w = th, w

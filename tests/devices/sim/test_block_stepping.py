@@ -8,6 +8,8 @@ every block with the per-tick path's (Rotor.step, one physics step at a time).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -154,3 +156,45 @@ def test_keep_takes_several_periods_back_to_a_tick_inside_them():
     assert list(blocks.pending) == list(reference.pending)
     assert (blocks._noise_i, blocks._jitter_i) == (reference._noise_i, reference._jitter_i)
     assert blocks.force_n() == reference.force_n() and blocks.usm_deg() == reference.usm_deg()
+
+
+class _PressingHand(Hand):
+    """Holds the link and pushes it into the constraint, harder and harder: contact, then slip."""
+
+    link_attached = True
+
+    def target(self, t_s, link_rad, contact):
+        from coactbench.devices.sim.hand import HandTarget
+
+        return HandTarget(0.02 + 0.4 * t_s, 0.4)
+
+
+def test_the_fine_steps_with_the_rotor_written_out_are_the_generic_ones_bit_for_bit():
+    """World._step_fine_rotor (Rotor.step in the loop) against _step_fine_any calling Rotor.step."""
+    rig = load_rig().config
+    fast, generic = World(rig, _PressingHand(), 0), World(rig, _PressingHand(), 0)
+    generic._step_fine_rotor = lambda n, target: World._step_fine_any(generic, n, target)
+    for w in (fast, generic):
+        w.set_enabled(True)
+    fine = 0
+    for k in range(1, 1500):
+        for w in (fast, generic):
+            w.advance_to(k / 1000.0)
+            if k % 10 == 0:
+                w.set_setpoint(0.5 * math.sin(k / 200.0))
+        fine += fast.contact
+        assert (fast.link_rad, fast.link_w, fast.constraint_rad, fast.slip_rad) == (
+            generic.link_rad,
+            generic.link_w,
+            generic.constraint_rad,
+            generic.slip_rad,
+        ), k
+        a, b = fast.rotor, generic.rotor
+        assert fast.x == generic.x, k
+        assert (a.rotor_deg, a.y_ref_deg, a.speed_deg_s, a.stuck) == (b.rotor_deg, b.y_ref_deg, b.speed_deg_s, b.stuck)
+        assert (fast.hand_force_n, fast.contact_force_n, fast.slip_latch) == (
+            generic.hand_force_n,
+            generic.contact_force_n,
+            generic.slip_latch,
+        )
+    assert fine > 100 and fast.slip_rad != 0.0  # it pressed, and the USM was back-driven
