@@ -40,8 +40,6 @@ _FACTOR_STEP = 1e-4
 # plant_powers compounds the first powers step by step (a command period's 100 steps, as the
 # per-tick path does) and the rest by doubling: a run_periods block's 1000 would take 3 ms a rate
 _STEPPED_POWERS = 128
-# a rate's first table covers a run_periods block (1000 steps at 10 kHz): it is built once, not twice
-_TABLE_STEPS = 1024
 # block_map's cache holds at most this many (rate, length, changes): a few per rate in the examples
 _BLOCK_MAPS = 512
 
@@ -118,16 +116,20 @@ class Rotor:
         [Phi^j Gamma_j] and [c Phi^j  c Gamma_j], which take [x[0], u] at once."""
         table = self._powers.get(self.rate)
         if table is None or len(table[0]) <= length:
-            n = max(length, 2 * len(table[0]) if table is not None else 0, _TABLE_STEPS)
+            n = max(length, 2 * (len(table[0]) - 1) if table is not None else 0, _STEPPED_POWERS)
             phi, gamma = np.array(self.phi), np.array(self.gamma)
             p = np.empty((n + 1, *phi.shape))
             g = np.empty((n + 1, gamma.size))
-            p[0], g[0] = np.eye(gamma.size), 0.0
-            first = min(n, _STEPPED_POWERS)
-            for j in range(first):  # the powers as the steps compound them
+            if table is None:
+                p[0], g[0] = np.eye(gamma.size), 0.0
+                m = 0
+            else:  # a longer table for a run_periods block: the powers already made are kept as they are
+                m = len(table[0]) - 1
+                p[: m + 1], g[: m + 1] = table[0], table[1]
+            for j in range(m, min(n, _STEPPED_POWERS)):  # the powers as the steps compound them
                 p[j + 1] = phi @ p[j]
                 g[j + 1] = phi @ g[j] + gamma
-            m = first
+            m = max(m, min(n, _STEPPED_POWERS))
             while m < n:  # beyond, by doubling: Phi^(m+i) = Phi^m Phi^i, Gamma_(m+i) = Gamma_m + Phi^m Gamma_i
                 k = min(m, n - m)
                 p[m + 1 : m + k + 1] = p[m] @ p[1 : k + 1]
