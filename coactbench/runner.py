@@ -19,7 +19,7 @@ from pathlib import Path
 from .analysis.contact import BEGIN, END, ContactDetector
 from .controller import Controller
 from .devices.base import BlockSource, RigDevices, UsmFeedback, ZeroReading
-from .devices.clock import WallClock
+from .devices.clock import WallClock, current_scheduling
 from .errors import DeviceError, InputError, Interrupted, RecorderFault
 from .interrupts import StopRequests
 from .kinds.base import SAFETY_KEYS, CommonProtocol, PlaySetpoints
@@ -232,6 +232,8 @@ def open_run_writer(
                     "protocol_sha256": loaded.sha256,
                     "sample_hz": p.sample_hz,
                     "command_hz": p.command_hz,
+                    # how the loop's thread is scheduled (`run --rt-priority`): it explains a wall-clock run's timing
+                    "loop_scheduling": str(current_scheduling()),
                 },
                 protocol_yaml=loaded.text,
                 rig_yaml=rig.resolved_yaml(

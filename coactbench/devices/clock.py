@@ -73,6 +73,18 @@ class Scheduling:
         return f"{self.policy} {self.priority}"
 
 
+def current_scheduling() -> Scheduling:
+    """How the calling thread is scheduled now (what a run file records of its loop)."""
+    try:
+        policy = os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK
+        priority = os.sched_getparam(0).sched_priority
+    except (AttributeError, OSError):
+        return Scheduling("normal", 0, "unknown on this system")
+    if policy == os.SCHED_FIFO:
+        return Scheduling("SCHED_FIFO", priority)
+    return Scheduling("normal", 0) if policy == os.SCHED_OTHER else Scheduling(f"policy {policy}", priority)
+
+
 @contextmanager
 def realtime_scheduling(priority: int) -> Iterator[Scheduling]:
     """The calling thread under SCHED_FIFO at `priority` while the block runs, then as it was before.

@@ -93,3 +93,22 @@ def test_the_emulators_board_thread_runs_at_the_priority_asked():
     finally:
         emulator.stop()
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the caller's thread was never touched
+
+
+def test_the_run_file_records_how_its_loop_was_scheduled(tmp_path):
+    """`run --realtime` (a loop on the wall clock) raises it; the simulated rig's virtual clock does not."""
+    import h5py
+
+    from coactbench.storage import read_run
+
+    step = tmp_path / "step.yaml"
+    step.write_text(
+        "kind: step\nname: s\nsample_hz: 1000\ncommand_hz: 100\nsettle_s: 0.05\namplitudes_deg: [1]\nhold_s: 0.1\n"
+    )
+    assert main(["run", str(step), "-o", str(tmp_path / "virtual.h5"), "-q"]) == 0
+    assert main(["run", str(step), "--realtime", "-o", str(tmp_path / "paced.h5"), "-q"]) == 0
+    assert read_run(tmp_path / "virtual.h5").attrs["loop_scheduling"] == "normal"
+    with h5py.File(tmp_path / "paced.h5", "r") as f:
+        paced = f.attrs["loop_scheduling"]
+    assert paced == (f"SCHED_FIFO {RT_PRIORITY}" if _permitted() else "normal")
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER
