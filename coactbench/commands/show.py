@@ -94,6 +94,7 @@ def show(
         "name",
         "run_id",
         "device",
+        "loop_scheduling",
         "rig_id",
         "operator",
         "seed",
