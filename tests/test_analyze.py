@@ -485,3 +485,31 @@ def test_named_files_are_hashed_once(example_run, tmp_path, monkeypatch, capsys)
         f["samples"]["command"][5] += 0.5
     with pytest.raises(InputError, match="not the ones recorded"):
         command._analyse_one(paths[0], False, checked)
+
+
+def test_a_few_light_runs_are_analysed_here_whatever_jobs_says(example_run, tmp_path, monkeypatch, capsys):
+    """Less work than a pool's start, none of it needing scipy: no pool (the loop, with one job)."""
+    import shutil
+
+    from coactbench import pool
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    for name in ("step", "wall", "sweep"):
+        shutil.copy(example_run(name), runs / f"{name}.h5")
+    asked: list[int] = []
+    real = pool.map_in_order
+
+    def spy(fn, items, *, jobs, **kw):
+        asked.append(jobs)
+        return real(fn, items, jobs=jobs, **kw)
+
+    monkeypatch.setattr(pool, "map_in_order", spy)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("COACTBENCH_DB", raising=False)
+    assert main(["analyze", "--jobs", "2"]) == 0
+    assert asked == [1]
+    shutil.copy(example_run("mls"), runs / "mls.h5")  # an MLS run: the pool, for it
+    assert main(["analyze", "--jobs", "2"]) == 0
+    capsys.readouterr()
+    assert asked == [1, 2]

@@ -62,6 +62,9 @@ _COST_PER_SAMPLE = {
 # the kinds whose analysis imports no part of scipy (a test checks it): with --jobs, the command's own
 # process analyses those while the workers' fork server imports scipy, instead of importing it beside it
 LIGHT_KINDS = frozenset({"step", "virtual_wall", "clearance_sweep"})
+# below this estimate of the work, a folder of light kinds alone is analysed here whatever --jobs says: the
+# pool's fork server takes about a second to import what the workers need before it forks the first
+POOL_FROM_S = 1.0
 
 
 def _pending_runs(folder: Path) -> tuple[list[Pending], list[str]]:
@@ -167,6 +170,8 @@ def analyze(
             if empty
             else "nothing to analyse: every run in runs/ has a current analysis"
         )
+    if all(p.light for p in pending) and sum(p.cost for p in pending) < POOL_FROM_S:
+        n_jobs = 1  # less than a pool's start (the fork server's imports) to do, and none of it needs scipy
     documents, failed, incomplete = [], [], []
     # the workers read and analyse; the files are written here, in order, and the first write that fails
     # stops the command (the analyses after it, computed or not, are dropped): the same as one at a time
