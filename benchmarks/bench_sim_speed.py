@@ -23,6 +23,7 @@ from coactbench.runner import run_protocol
 
 PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
 EXAMPLES = ("step", "mls", "free", "sweep", "wall", "multisine")
+GOAL_X = {"wall": 120.0}  # issue 14's goal per example, x real time; the rest 200
 
 
 def _timed(loaded, rig, folder: Path, block: bool, n: int) -> tuple[float, float, float]:
@@ -56,6 +57,7 @@ def main() -> None:
     print(f"{'':10s} {'':>9s} {'x real time, per tick':>26s}   {'x real time, block':>24s}")
     print(f"{'protocol':10s} {'sim s':>9s} {'end to end':>13s} {'loop':>12s}   {'end to end':>12s} {'loop':>11s}")
     totals = {False: [0.0, 0.0], True: [0.0, 0.0]}
+    met: dict[str, list[str]] = {"end to end": [], "loop": []}
     n = 0
     with tempfile.TemporaryDirectory() as folder:
         for name in EXAMPLES:
@@ -74,8 +76,13 @@ def main() -> None:
                 totals[block][1] += best[1]
             (s, wt, lt), (_, wb, lb) = row[False], row[True]
             print(f"{name:10s} {s:9.2f} {s / wt:12.1f}x {lt:11.1f}x   {s / wb:11.1f}x {lb:10.1f}x")
+            goal = GOAL_X.get(name, 200.0)
+            met["end to end"] += [name] if s / wb >= goal else []
+            met["loop"] += [name] if lb >= goal else []
     (s, wt), (_, wb) = totals[False], totals[True]
     print(f"{'all':10s} {s:9.2f} {s / wt:12.1f}x {'':>12s}   {s / wb:11.1f}x")
+    for what, names in met.items():
+        print(f"block loop at the goal (200x, wall 120x), {what}: {', '.join(names) or 'none'}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
