@@ -17,10 +17,12 @@ reach, the link sliding one way, the delayed setpoint constant). Then the whole 
 exact step of the linear dynamics (matrix exponentials computed once), which is the limit
 of infinitely fine stepping (with the nonlinear rotor enabled, the link takes that step beside
 the rotor's own fine steps). Otherwise the tick is stepped at physics_hz. run_block takes a
-command period at once (decision 0019): the plant's outputs in one product of cached powers,
-the rotor's steps over them (Rotor.follow), the link tick by tick beside them, the readings
-over the block, all as the per-tick path computes them. Everything is in SI (rad, rad/s, N*m) except the plant, which works in degrees as the
-driver does. The hot loop uses plain floats: numpy scalars would cost more than the physics.
+command period at once (decision 0019), run_periods several under a law that reads nothing of
+the rig: the plant's outputs in one product of cached powers, the rotor's steps over them
+(Rotor.follow), the link tick by tick beside them, the readings over the block, all as the
+per-tick path computes them. Everything is in SI (rad, rad/s, N*m) except the plant, which
+works in degrees as the driver does. The hot loop uses plain floats: numpy scalars would cost
+more than the physics.
 """
 
 from __future__ import annotations
