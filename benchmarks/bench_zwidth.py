@@ -112,8 +112,13 @@ def agreement(label: str, rig) -> None:
             f"{pred if pred is not None else float('nan'):6.3f}: {r['agreement_percent'] or float('nan'):+6.1f} %"
         )
     worst = result.results["boundary_agreement_percent"]["value"]
-    area = sum(1 for p in result.results["points"]["value"] if p["stable"])
-    print(f"  largest |disagreement| {worst:.1f} %; stable points {area} of {len(result.points)}")
+    table = result.results["points"]["value"]
+    area = sum(1 for p in table if p["stable"])
+    predicted = sum(1 for p in table if p["predicted_stable"])
+    print(
+        f"  largest |disagreement| {worst:.1f} %; stable points {area} measured, {predicted} predicted, "
+        f"of {len(result.points)}"
+    )
     outside = [p for p in result.results["points"]["value"] if p["stable"] is False and p["frequency_hz"]]
     for key, what in (
         ("predicted_limit_cycle_hz", "the model's limit cycle"),
@@ -142,11 +147,17 @@ def main() -> None:
     if not args.agreement_only:
         speed()
     if not args.speed_only:
-        linear = load_rig("paper-usm-linear")
-        slow_text = linear.text.replace("delay_s: 0.007", "delay_s: 0.014")
-        agreement("built-in rig (paper-usm)", load_rig())
+        builtin, linear = load_rig(), load_rig("paper-usm-linear")
+        agreement("built-in rig (paper-usm)", builtin)
+        agreement("built-in rig, twice the delay (14 ms)", rig_from_text(_twice_the_delay(builtin.text)))
         agreement("linear rig (paper-usm-linear)", linear)
-        agreement("linear rig, twice the delay (14 ms)", rig_from_text(slow_text))
+        agreement("linear rig, twice the delay (14 ms)", rig_from_text(_twice_the_delay(linear.text)))
+
+
+def _twice_the_delay(rig_text: str) -> str:
+    """The rig with its USM's delay doubled, in the model (usm.transfer_function) and the plant (sim.plant)."""
+    assert rig_text.count("delay_s: 0.007") == 2, "the USM's model and the simulator's plant, each 7 ms"
+    return rig_text.replace("delay_s: 0.007", "delay_s: 0.014")
 
 
 if __name__ == "__main__":
