@@ -245,22 +245,17 @@ PAPER_LIMITS = ContactLimits(
 )
 
 
+def _cycle(hand, k, b, limits, stick=None, window_s=(0.05, 0.35)):
+    """The model's cycle under the example's press (2 N at 10 N/s), read at 1 kHz in the kind's band."""
+    return limit_cycle(
+        LOOP, hand, k, b, Press(2.0, 10.0), limits, stick, sample_hz=1000, band_hz=(5, 55), window_s=window_s
+    )
+
+
 def test_inside_the_boundary_the_model_rests_on_the_wall():
     k_min = predicted_boundary(LOOP, FIRM, 3.0, (0.05, 50.0)).min_stable_k_n_per_mm
     assert k_min is not None
-    cycle = limit_cycle(
-        LOOP,
-        FIRM,
-        2.0 * k_min,
-        3.0,
-        Press(2.0, 10.0),
-        PAPER_LIMITS,
-        None,
-        sample_hz=1000,
-        band_hz=(5, 55),
-        window_s=(0.6, 1.6),
-    )
-    assert cycle.amplitude_n < 0.01
+    assert _cycle(FIRM, 2.0 * k_min, 3.0, PAPER_LIMITS, window_s=(0.6, 1.6)).amplitude_n < 0.01
 
 
 def test_far_outside_lost_contacts_bound_the_oscillation_below_the_poles_frequency():
@@ -269,32 +264,10 @@ def test_far_outside_lost_contacts_bound_the_oscillation_below_the_poles_frequen
     hand-and-link resonance, sqrt(k_h/m)/2pi = 12.4 Hz, and the poles' frequency."""
     verdict = point_verdict(LOOP, LIGHT, 0.4, 0.0)
     stick = StickSlip(PAPER_ROTOR, 0.3)
-    cycle = limit_cycle(
-        LOOP,
-        LIGHT,
-        0.4,
-        0.0,
-        Press(2.0, 10.0),
-        PAPER_LIMITS,
-        stick,
-        sample_hz=1000,
-        band_hz=(5, 55),
-        window_s=(0.05, 0.35),
-    )
+    cycle = _cycle(LIGHT, 0.4, 0.0, PAPER_LIMITS, stick)
     resonance_hz = math.sqrt(LIGHT.stiffness_n_per_mm * 1000.0 / (LIGHT.mass_kg + LOOP.link_mass_kg)) / (2 * math.pi)
     assert cycle.frequency_hz is not None
     assert resonance_hz < cycle.frequency_hz < 0.75 * verdict.frequency_hz
     assert 0.3 < cycle.amplitude_n < 4.0  # bounded by the holding force, not growing without end
-    unbounded = limit_cycle(
-        LOOP,
-        LIGHT,
-        0.4,
-        0.0,
-        Press(2.0, 10.0),
-        UNBOUNDED,
-        None,
-        sample_hz=1000,
-        band_hz=(5, 55),
-        window_s=(0.05, 0.35),
-    )
+    unbounded = _cycle(LIGHT, 0.4, 0.0, UNBOUNDED)
     assert unbounded.amplitude_n > 10 * cycle.amplitude_n  # without the USM's limits nothing bounds it
