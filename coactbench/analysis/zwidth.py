@@ -568,6 +568,9 @@ def limit_cycle(
     b_p[0] = 1.0
     phi_np, gamma_np = lti.zoh(a_p, b_p, step_s)
     phi, gamma, c_out = phi_np.tolist(), gamma_np.tolist(), num.tolist()
+    if n == 2:
+        (p00, p01), (p10, p11) = phi
+        (g0, g1), (c0, c1) = gamma, c_out
 
     m = loop.link_mass_kg + hand.mass_kg
     k_h, b_h = hand.stiffness_n_per_mm * 1000.0, hand.damping_n_s_per_m
@@ -604,8 +607,13 @@ def limit_cycle(
             setpoint = law_x
         delay.append(setpoint)
         u = delay.pop(0)
-        x = [sum(p * xk for p, xk in zip(row, x)) + g * u for row, g in zip(phi, gamma)]
-        y_new = sum(ck * xk for ck, xk in zip(c_out, x))
+        if n == 2:  # the paper's T(s), written out: this loop runs 4 000 times a point
+            x0, x1 = x
+            x = [p00 * x0 + p01 * x1 + g0 * u, p10 * x0 + p11 * x1 + g1 * u]
+            y_new = c0 * x[0] + c1 * x[1]
+        else:
+            x = [sum(p * xk for p, xk in zip(row, x)) + g * u for row, g in zip(phi, gamma)]
+            y_new = sum(ck * xk for ck, xk in zip(c_out, x))
         if stick is None:  # the rotor follows its driver (and wins back at once what its limits cost it)
             speed = (y_new - r) / step_s
         else:
