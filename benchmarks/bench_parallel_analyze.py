@@ -31,32 +31,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import machine_ceiling
+
 REPO = Path(__file__).resolve().parents[1]
 FORCED_POOL = "from coactbench.catalog import store; store.POOL_FROM_S = 0.0; from coactbench.cli import main; import sys; sys.exit(main(sys.argv[1:]))"
-
-
-def _spin(n: int) -> int:
-    total = 0
-    for i in range(n):
-        total += i * i % 7
-    return total
-
-
-def machine_ceiling(n: int = 10_000_000) -> float:
-    """What two processes of pure Python arithmetic gain over one on this machine now: a pool's ceiling."""
-    import multiprocessing
-
-    t0 = time.perf_counter()
-    for _ in range(2):
-        _spin(n)
-    one = time.perf_counter() - t0
-    # spawn: this process starts no fork server (it would be nobody's; the commands start their own)
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
-        pool.map(_spin, [1, 1])  # the workers up before the clock starts
-        t0 = time.perf_counter()
-        pool.map(_spin, [n, n], chunksize=1)
-        two = time.perf_counter() - t0
-    return one / two
 
 
 def load() -> str:

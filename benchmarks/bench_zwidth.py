@@ -16,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _machine import machine_ceiling
+
 from coactbench.protocol import load_protocol, protocol_from_text
 from coactbench.rig import load_rig, rig_from_text
 from coactbench.sweep import run_sweep
@@ -30,38 +32,13 @@ def _24_point(rig):
     return protocol_from_text(text.replace(line, GRID_24), rig.config, "24-point grid")
 
 
-def _spin(n: int) -> int:
-    total = 0
-    for i in range(n):
-        total += i * i
-    return total
-
-
-def machine_ceiling(n: int = 20_000_000) -> float:
-    """What two processes of pure Python arithmetic gain over one on this machine: the pool's ceiling."""
-    import multiprocessing
-
-    t0 = time.perf_counter()
-    for _ in range(4):
-        _spin(n)
-    one = time.perf_counter() - t0
-    # spawn, not the fork server: a fork server started here, without the sweep's preload and
-    # single-threaded BLAS, would be the one the sweeps' pools then use (it runs until exit)
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
-        pool.map(_spin, [1])  # the workers up before the clock starts
-        t0 = time.perf_counter()
-        pool.map(_spin, [n] * 4)
-        two = time.perf_counter() - t0
-    return one / two
-
-
 def speed() -> None:
     """`coactbench run` of the 24-point grid, each a fresh process as a user's: what a worker count costs
     end to end (interpreter, imports, the pool's start, the points, the prediction, the summary)."""
     import shutil
     import subprocess
 
-    print(f"this machine's ceiling (pure arithmetic, 2 processes against 1): {machine_ceiling():.2f}x")
+    print(f"this machine's ceiling (pure arithmetic, 2 processes against 1): {machine_ceiling(20_000_000, 4):.2f}x")
     exe = shutil.which("coactbench") or "coactbench"
     best: dict[int, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
