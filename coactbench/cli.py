@@ -7,13 +7,15 @@ they become one line on stderr and the documented exit code (no traceback unless
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import threading
 from typing import Any
 
 import typer
 from rich.console import Console
 
-from .errors import CoactError, RecorderFault
+from .errors import CoactError, Interrupted, RecorderFault
 
 app = typer.Typer(
     name="coactbench",
@@ -80,8 +82,15 @@ def main(argv: list[str] | None = None) -> int:
     except CoactError as exc:
         if debug:
             raise
-        for line in str(exc).splitlines() or [exc.__class__.__name__]:
-            err_console.print(f"error: {line}", markup=False)
+        if isinstance(exc, Interrupted) and argv is None and threading.current_thread() is threading.main_thread():
+            # the program stops as asked: a Ctrl-C pressed again now (an impatient user) must not turn the
+            # run's clean stop into a traceback on the way out
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            for line in str(exc).splitlines() or [exc.__class__.__name__]:
+                err_console.print(f"error: {line}", markup=False)
+        except KeyboardInterrupt:
+            pass  # the same, called in-process: the error's own exit code still holds
         if isinstance(exc, RecorderFault) and argv is None:
             # the program itself, not a caller: skip the teardown that would free the broken HDF5 handles
             sys.stdout.flush()

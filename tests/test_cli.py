@@ -47,3 +47,20 @@ def test_a_command_imports_only_its_own_module_and_version_none():
     assert code == "0" and mods == {"coactbench.commands.recover", "coactbench.commands._help"}
     code, _, mods = loaded("--help")  # the root's help lists every command
     assert code == "0" and "coactbench.commands.run" in mods and "coactbench.commands.compare" in mods
+
+
+def test_a_ctrl_c_while_an_interrupted_run_is_reported_keeps_its_exit_code(monkeypatch, capsys):
+    """An impatient user's second Ctrl-C can land after the run stopped cleanly, while its error is printed:
+    the exit code stays the interruption's (130), with no traceback."""
+    from coactbench import cli
+    from coactbench.errors import Interrupted
+
+    def interrupted(*args, **kwargs):
+        raise Interrupted("interrupted by the user (Ctrl-C); run saved to x.h5 (status aborted)")
+
+    def pressed_again(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(type(cli.app), "__call__", interrupted)  # the command itself ends interrupted
+    monkeypatch.setattr(cli.err_console, "print", pressed_again)
+    assert main(["run", "step.yaml"]) == 130
