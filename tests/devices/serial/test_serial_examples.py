@@ -14,8 +14,8 @@ A stalled host still starts its ticks late, and the emulator's physics does not 
 so such a run is a different experiment: measured under load, runs with ticks 100-500 ms late
 gave a clearance slope 13 % off and a back-driving force 14 times the direct sim's. The run
 records each tick's lateness (`tick_late`), so the comparison is made only on a run that kept
-its schedule (no tick more than ON_SCHEDULE_S late, ON_SCHEDULE_FREE_S for free space's maximum, and
-at most LATE_TICKS_FRACTION of them
+its schedule (no tick more than ON_SCHEDULE_S late, ON_SCHEDULE_TIGHT_S where one stall moves the
+headline, and at most LATE_TICKS_FRACTION of them
 later than a sample period: an MLS record with 2 % of its ticks that late gave a natural
 frequency 12 % off); a late run is tried again, and if no try
 keeps the schedule the comparison is skipped, naming the lateness: the machine was too slow
@@ -35,9 +35,10 @@ from coactbench.storage import read_run
 from .test_serial_e2e import REPO, run_serial, run_sim, serve
 
 ON_SCHEDULE_S = 0.025  # five 200 Hz sample periods
-# free space's headline is a maximum: one stall that lets the link reach the constraint (which then stops following)
-# is a force spike no other tick has; a 24.5 ms stall under load gave 0.426 N against the direct 0.376 N
-ON_SCHEDULE_FREE_S = 0.010
+# tighter where one stall moves the headline: free space's is a maximum (a stall that lets the link reach the
+# constraint, which then stops following, is a force spike no other tick has: a 24.5 ms stall under load gave
+# 0.426 N against the direct 0.376 N), and the MLS delay is compared to 0.3 ms (one 9.1 ms stall gave +0.51 ms)
+ON_SCHEDULE_TIGHT_S = {"free": 0.010, "mls": 0.005}
 LATE_TICKS_FRACTION = 0.01  # of the ticks, later than one sample period
 TRIES = 2
 
@@ -81,7 +82,7 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
             f"{name} try {attempt + 1}: tick lateness p50 {np.percentile(ms, 50):.2f} / p99 {np.percentile(ms, 99):.2f} / "
             f"max {ms.max():.1f} ms, {np.mean(ms > 1) * 100:.2f} % over 1 ms, {np.mean(ms > 5) * 100:.2f} % over 5 ms"
         )
-        on_schedule_s = ON_SCHEDULE_FREE_S if name == "free" else ON_SCHEDULE_S
+        on_schedule_s = ON_SCHEDULE_TIGHT_S.get(name, ON_SCHEDULE_S)
         if ms.max() <= on_schedule_s * 1000 and np.mean(ms > period_ms) <= LATE_TICKS_FRACTION:
             break
         emu.stop()
