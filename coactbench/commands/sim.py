@@ -12,7 +12,7 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-from ..devices.clock import RT_PRIORITY, rt_priority_problems
+from ..devices.clock import rt_priority_problems
 from ..errors import DeviceError, InputError
 from ..interrupts import StopRequests
 
@@ -69,11 +69,11 @@ def serve(
     ),
     seed: int | None = typer.Option(None, "--seed", help="Seed of the physics (default: the rig's)."),
     rt_priority: int = typer.Option(
-        RT_PRIORITY,
+        0,
         "--rt-priority",
         metavar="N",
-        help="Serve under SCHED_FIFO at priority N (1-99) where the system permits, as a board's own "
-        "processor would; 0: normal priority.",
+        help="Serve under SCHED_FIFO at priority N (1-99) where the system permits; 0 (the default): normal "
+        "priority (beside a SCHED_FIFO run on two cores it would starve the kernel's own pty work).",
     ),
     quiet: bool = typer.Option(
         False, "--quiet", "-q", help="Print only the ports and the rig file, not the board's events."

@@ -63,13 +63,10 @@ def test_serve_writes_a_rig_file_on_its_ptys_and_stops_cleanly_on_ctrl_c(tmp_pat
     assert f"rig file: {rig_path}" in lines
     # the rig file is announced only after both ports answered the self-test
     assert next(i for i, line in enumerate(lines) if "self-test passed" in line) < lines.index(f"rig file: {rig_path}")
-    # the board thread under SCHED_FIFO where this system permits it (devices/clock.realtime_scheduling)
-    serving = next(line for line in lines if line.startswith("serving ("))
-    assert serving in (
-        "serving (the hand plays 'wall-10deg' from each EN 1; scheduling SCHED_FIFO 20); Ctrl-C to stop",
-        "serving (the hand plays 'wall-10deg' from each EN 1; scheduling normal (SCHED_FIFO 20 not permitted "
-        "here: Operation not permitted)); Ctrl-C to stop",
-    ), serving
+    assert (
+        "serving (the hand plays 'wall-10deg' from each EN 1; scheduling normal (real-time priority not asked)); "
+        "Ctrl-C to stop" in lines
+    )
     assert lines[-1].startswith("stopped; the board received: ")
     assert not Path(usm_port).exists()  # the ptys are gone with the emulator
 

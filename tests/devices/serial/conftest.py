@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import pytest
 
-from coactbench.devices.clock import RT_PRIORITY
 from coactbench.devices.serial.emulator import Emulator, Faults
 from coactbench.kinds import make_hand
 from coactbench.rig import load_rig
@@ -37,11 +36,7 @@ def make_emulator():
     def make(rig_config, protocol=None, watchdog_ms: float = TEST_WATCHDOG_MS, **faults) -> Emulator:
         seed = rig_config.sim.seed  # the emulator's physics seed; the hand's too, as on the simulated rig
         hand_script = None if protocol is None else (lambda: make_hand(protocol, rig_config, seed))
-        # the board thread under SCHED_FIFO where permitted, as `sim serve` runs it: a board has a processor of
-        # its own, and on a loaded 2-core machine a normal thread's stalls would be the emulator's, not the host's
-        emu = Emulator(
-            rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms, rt_priority=RT_PRIORITY
-        ).start()
+        emu = Emulator(rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms).start()
         made.append(emu)
         emu.self_test()
         emu.arm_faults()

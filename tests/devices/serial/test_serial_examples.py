@@ -40,7 +40,7 @@ ON_SCHEDULE_S = 0.025  # five 200 Hz sample periods
 # 0.426 N against the direct 0.376 N), and the MLS delay is compared to 0.3 ms (one 9.1 ms stall gave +0.51 ms)
 ON_SCHEDULE_TIGHT_S = {"free": 0.010, "mls": 0.005}
 LATE_TICKS_FRACTION = 0.01  # of the ticks, later than one sample period
-TRIES = 2
+TRIES = 3
 
 # per example: what is shortened (text of the protocol -> its replacement)
 SHORTER = {
