@@ -21,7 +21,7 @@ import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
 from ..errors import InputError
-from ..storage.files import analysis_path, file_sha256, utc_now
+from ..storage.files import analysis_path, file_identity, file_sha256, utc_now
 from . import schema
 from .hook import DEFAULT_PATH, ENV
 from .records import CALIBRATION_FILE, Record, calibration_id_of, calibration_record, read_calibration, run_record
@@ -97,14 +97,6 @@ def _candidates(paths: Iterable[Path]) -> Iterator[tuple[str, Path]]:
                 yield "calibration", found.parent
 
 
-def _stat(path: Path) -> tuple[int, int] | None:
-    try:
-        st = path.stat()
-    except OSError:
-        return None
-    return st.st_size, st.st_mtime_ns
-
-
 @dataclass(frozen=True)
 class _Read:
     """A file to read (in a worker, or here): what its record and hashes need."""
@@ -156,7 +148,7 @@ class _Indexer:
         main = path / CALIBRATION_FILE if entry_type == "calibration" else path
         side = None if entry_type == "calibration" else path.with_name(path.name.removesuffix(".h5") + ".analysis.json")
         old = self.known.get(key)
-        stat_main, stat_side = _stat(main), (_stat(side) if side is not None else None)
+        stat_main, stat_side = file_identity(main), (file_identity(side) if side is not None else None)
         cal = campaign_of.get(path.parent) if entry_type == "run" else None
         read = None
         if old is None or not self._unchanged(old, stat_main, stat_side):
@@ -255,7 +247,7 @@ _PRELOAD = ("coactbench.catalog.store",)
 def _reading_s(job: _Read) -> float:
     """An estimate of a file's reading time, from its size."""
     path = Path(job.path) / CALIBRATION_FILE if job.entry_type == "calibration" else Path(job.path)
-    st = _stat(path)
+    st = file_identity(path)
     return _READ_FIXED_S + (st[0] if st else 0) * _READ_PER_BYTE_S
 
 

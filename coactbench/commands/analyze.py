@@ -97,21 +97,14 @@ class Checked:
     verified: Verified
 
 
-def _stat(path: Path) -> tuple[int, int] | None:
-    try:
-        st = path.stat()
-    except OSError:
-        return None
-    return st.st_size, st.st_mtime_ns
-
-
 def _checked(run: RunData, allow_modified: bool) -> Checked | None:
     """verify_samples of a named file (its error raised), and what the analysis needs to trust it later."""
     from ..analyze import Verified, verify_samples
+    from ..storage.files import file_identity
 
-    before = _stat(run.path)
+    before = file_identity(run.path)
     warning = verify_samples(run, allow_modified)
-    after = _stat(run.path)
+    after = file_identity(run.path)
     return Checked(after, Verified(warning)) if after is not None and after == before else None
 
 
@@ -258,12 +251,13 @@ class Analysed:
 def _analyse_one(path: Path, allow_modified: bool, checked: Checked | None = None) -> tuple[RunData, dict, RunAnalysis]:
     from ..analyze import analysis_document, analyze_run
     from ..storage import read_run
+    from ..storage.files import file_identity
 
     # the analysis never looks at the simulator's truth; the samples are hashed and checked a block at a time,
     # and the kind reads the channels it uses when it uses them (a long run is never read whole)
     run = read_run(path, with_truth=False, channels=())
     # a named file checked before: not hashed again, unless it changed since (then checked as any other)
-    verified = checked.verified if checked is not None and _stat(path) == checked.stat else None
+    verified = checked.verified if checked is not None and file_identity(path) == checked.stat else None
     try:
         analysis = analyze_run(run, allow_modified, verified=verified)
     except ValueError as exc:

@@ -39,6 +39,15 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+def file_identity(path: Path) -> tuple[int, int] | None:
+    """(size, mtime in ns) of a file, or None where it cannot be read: what says it is still the file once seen."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns
+
+
 def os_error_reason(exc: BaseException) -> str:
     """The operating system's reason for a failed file operation, e.g. 'No space left on device',
     also when it sits inside h5py's paragraph around it."""
