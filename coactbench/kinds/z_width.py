@@ -518,7 +518,8 @@ def predict(model: ZWidthProtocol, rig: Any) -> SweepPrediction:
 
     loop, stick, limits = loop_model(model, rig), stick_slip(model, rig), contact_limits(rig)
     press = Press(model.operator.press_force_n, model.operator.force_ramp_n_per_s)
-    window_s = (CONTACT_SETTLE_S, CONTACT_SETTLE_S + min(ONSET_S, model.push_s + model.operator.hold_s))
+    # the measurement's onset window, from the contact: analyze_point's `onset`, cut at the hold's end as there
+    window_s = (CONTACT_SETTLE_S, min(CONTACT_SETTLE_S + ONSET_S, model.push_s + model.operator.hold_s))
     points, cycles = {}, {}
     for p in model.grid():
         if p.stiffness_n_per_mm is not None:
