@@ -550,8 +550,9 @@ def limit_cycle(
     one sample old, its setpoint held and delayed into the USM's T(s), the rotor, the contact, the
     link with the hand's mass, spring and damper), with what the poles leave out: the one-sided
     contact, the rotor's stick-slip (`stick`), its speed-torque line and top speed, the holding
-    force, the link's dry friction (`limits`). The operator presses as the simulated hand does: it
-    pushes from beyond the contact by the force over the grip's and the wall's stiffness in series.
+    force, the link's dry friction (`limits`). The operator presses as the simulated hand plans to: it
+    pushes from beyond the contact by the force over the grip's and the wall's stiffness in series
+    (the simulated person's slow correction of that press, 0.25 s, is left out: the window is 0.35 s).
     Semi-implicit Euler at step_s (the contact's period is ~20 steps); the force is read at
     sample_hz and its frequency taken over window_s (from the contact) as the measurement takes it.
     Outside the boundary the poles give the growth while the contact holds; this gives the

@@ -26,6 +26,7 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import Field, ValidationInfo, field_validator
 
+from ..devices.sim.hand import HandTarget
 from ..yamlio import StrictModel
 from . import register
 from .base import (
@@ -45,6 +46,7 @@ RELEASE_S = 0.3  # the hand lets go over this long at the end of each point
 CONTACT_SETTLE_S = 0.05  # the impact's own ringing (the contact spring) is left out of the oscillation measure
 ONSET_S = 0.3  # the oscillation's frequency is measured over this long from the contact's start
 SETTLE_AFTER_PRESS_S = 0.2  # the force is judged held from this long after the press
+PERSON_TAU_S = 0.25  # how fast a person's own force loop corrects the force they press with
 
 
 class Grip(StrictModel):
@@ -189,7 +191,8 @@ class ZWidthLaw:
 
 
 class ZWidthHand(WallHand):
-    """The wall hand (approach, press, hold, let go) with the point's grip: its own mass, stiffness, damping."""
+    """The wall hand (approach, press, hold, let go) with the point's grip: its own mass, stiffness, damping,
+    and a person's slow force loop on top of the planned press (PERSON_TAU_S)."""
 
     link_attached = True
 
@@ -204,14 +207,32 @@ class ZWidthHand(WallHand):
         self.max_force_n = op.press_force_n
         self.hold_s = op.hold_s
         self.start_s = model.settle_ticks / model.sample_hz
-        # a force F at the tip stretches the grip by F/k_hand and moves the wall out by F/K: the hand
-        # pushes from that far beyond the contact (as a person presses to a force, not to a place)
+        # a force F at the tip stretches the grip by F/k_hand and moves the wall out by F/K: the press is
+        # planned from that far beyond the contact, the wall the person expects
         k = model.the_point.stiffness_n_per_mm
         compliance_m_per_n = (1.0 / grip.stiffness_n_per_mm + (1.0 / k if k is not None else 0.0)) / 1000.0
         self.rad_per_n = compliance_m_per_n / radius_m
         self.contact_s: float | None = None
         self.contact_rad = 0.0
         self.release_s = RELEASE_S
+        self.grip_rad_per_n = 1.0 / (grip.stiffness_n_per_mm * 1000.0) / radius_m
+        self.correction_rad = 0.0
+        self.last_s: float | None = None
+
+    def target(self, t_s, link_rad, contact):
+        planned = super().target(t_s, link_rad, contact)
+        if self.contact_s is None:
+            return planned
+        # a person presses to a force, not to a place: where the wall gave way further than planned (a slip
+        # in the contact's first bounce) they follow it, their grip's stretch brought to the force they
+        # mean; pressing to the planned place would leave them at a fraction of it (decision 0013)
+        dt = 0.0 if self.last_s is None else t_s - self.last_s
+        self.last_s = t_s
+        force = (planned.position_rad - self.contact_rad) * self.sign / self.rad_per_n
+        place = planned.position_rad + self.correction_rad
+        error = link_rad + self.sign * force * self.grip_rad_per_n - place
+        self.correction_rad += error * dt / PERSON_TAU_S
+        return HandTarget(place, planned.velocity_rad_s + error / PERSON_TAU_S)
 
 
 # ---- per point ------------------------------------------------------------------------------

@@ -117,6 +117,52 @@ def test_the_hand_brings_its_grip_into_the_world_and_takes_it_away(paper_rig):
     assert world.inertia == rig.link_inertia_kg_m2
 
 
+def _pressing(hand: ZWidthHand, link_rad, seconds: float):
+    """Drive the hand at 1 ms ticks from its contact on; link_rad(t_s, place_rad) says where the link is."""
+    tick, t, place = 1e-3, hand.start_s, 0.0
+    out = hand.target(t, 0.0, True)  # the contact, at the rest place
+    for _ in range(round(seconds / tick)):
+        t += tick
+        out = hand.target(t, link_rad(t, out.position_rad), True)
+        place = out.position_rad
+    return t, place
+
+
+def test_the_hand_presses_to_a_force_and_follows_a_wall_that_gave_way(paper_rig):
+    """The simulated person pushes from beyond the contact by F over the grip's and the wall's stiffness in
+    series; where the wall has moved further (a slip), their slow force loop (PERSON_TAU_S) brings the grip's
+    stretch back to the force they mean, instead of pressing to a place."""
+    from coactbench.kinds.z_width import PERSON_TAU_S
+
+    rig = paper_rig.config
+    point = {"index": 0, "stiffness_n_per_mm": 4.0, "damping_n_s_per_m": 0.0, "grip": "light"}
+    model = _model(paper_rig, point=point)
+    grip, r = model.grips["light"], rig.geometry.link_radius_m
+    k_grip_n_per_rad = grip.stiffness_n_per_mm * 1000.0 * r  # N at the tip per rad of stretch
+    press_n = model.operator.press_force_n
+
+    def on_the_wall(slip_rad):  # the link where a K = 4 N/mm wall, slipped by slip_rad, balances the grip
+        k_wall_n_per_rad = 4.0 * 1000.0 * r
+
+        def link(t_s, place_rad):  # k_wall·(link - slip) = k_grip·(place - link)
+            return (k_grip_n_per_rad * place_rad + k_wall_n_per_rad * slip_rad) / (k_grip_n_per_rad + k_wall_n_per_rad)
+
+        return link
+
+    hand = ZWidthHand(model, grip, r)
+    _, place = _pressing(hand, on_the_wall(0.0), 1.0)
+    link = on_the_wall(0.0)(0.0, place)
+    assert k_grip_n_per_rad * (place - link) == pytest.approx(press_n, rel=1e-3)  # the planned press, as planned
+    assert abs(hand.correction_rad) < 1e-3 * place
+    slipped = math.radians(0.5)  # the wall gave way by 0.5 deg (1.4 mm): pressing to a place would lose 1.4 N
+    hand = ZWidthHand(model, grip, r)
+    hold_ends_s = model.push_s + model.operator.hold_s
+    assert hold_ends_s > 6 * PERSON_TAU_S  # the hand's loop settles within the hold (its time constant: 1.25 τ)
+    _, place = _pressing(hand, on_the_wall(slipped), hold_ends_s - 0.05)
+    link = on_the_wall(slipped)(0.0, place)
+    assert k_grip_n_per_rad * (place - link) == pytest.approx(press_n, rel=0.02)
+
+
 def test_point_labels_are_file_names():
     from coactbench.kinds.z_width import ZWidthPoint
 
@@ -180,6 +226,39 @@ def test_a_point_well_outside_oscillates_at_the_models_limit_cycle(tmp_path, bui
     assert cycle.frequency_hz == point["predicted_limit_cycle_hz"]
     assert point["frequency_hz"] == pytest.approx(cycle.frequency_hz, rel=0.15)
     assert point["predicted_frequency_hz"] > 1.5 * point["frequency_hz"]  # the poles: 31 Hz
+
+
+def test_twice_the_delay_shrinks_the_stable_region_measured_and_predicted(tmp_path, paper_rig):
+    """Issue 15's must-show: a rig with twice the USM's delay renders a smaller region, as the model says.
+    The linear rig (its rotor follows the driver, so the delay is what sets the boundary), the light grip
+    at B 3 N·s/m, where the model moves K_min most (0.66 -> 0.83 N/mm); measured: 0.7-0.8 -> 0.85-0.9."""
+    from coactbench.rig import rig_from_text
+    from coactbench.sweep import run_sweep
+
+    text = (
+        EXAMPLE.read_text()
+        .replace(
+            "[0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.4, 1.7, 2.0, 2.4, 2.8, 3.2, 3.6, 4.0, 4.5]",
+            "[0.7, 0.75, 0.8, 0.85, 0.9, 0.95]",
+        )
+        .replace("damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]")
+        .replace("  firm: {mass_kg: 0.3, stiffness_n_per_mm: 3.0, damping_n_s_per_m: 3.0}\n", "")
+    )
+    assert paper_rig.text.count("delay_s: 0.007") == 2  # the USM's model and the simulator's plant
+    rows = {}
+    for label, rig in (
+        ("7 ms", paper_rig),
+        ("14 ms", rig_from_text(paper_rig.text.replace("delay_s: 0.007", "delay_s: 0.014"))),
+    ):
+        loaded = load_protocol(_write(tmp_path, text), rig.config)
+        result = run_sweep(loaded, rig, tmp_path / label.replace(" ", ""), seed=0, workers=2)
+        assert result.status == "complete", result.reason
+        (rows[label],) = result.results["boundary"]["value"]
+    slow, fast = rows["14 ms"], rows["7 ms"]
+    assert slow["predicted_min_stable_k_n_per_mm"] > 1.15 * fast["predicted_min_stable_k_n_per_mm"]
+    assert fast["measured_min_stable_k_n_per_mm"] is not None and slow["measured_min_stable_k_n_per_mm"] is not None
+    assert slow["measured_max_unstable_k_n_per_mm"] >= fast["measured_min_stable_k_n_per_mm"], (fast, slow)
+    assert slow["measured_boundary_k_n_per_mm"] > 1.1 * fast["measured_boundary_k_n_per_mm"]
 
 
 def test_what_bounds_the_oscillation_is_the_rig_files(builtin_rig, paper_rig):
