@@ -1,8 +1,9 @@
 """Z-width sweeps: the pool's speed-up, and the measured map against the model's (decision 0013).
 
-Speed: a 24-point grid (6 K x 2 B x 2 grips) on the built-in rig, --workers 1 and --workers 2,
-each twice (the best of two: the machine may be busy); the goal (issue 15) is a ratio >= 1.6 on
-2 cores, printed beside what two processes of plain arithmetic gain on the same machine. Agreement: the example protocol's grid (18 K x 2 B x 2 grips) on the built-in rig, the
+Speed: a 24-point grid (6 K x 2 B x 2 grips) on the built-in rig, --workers 1 and --workers 2 in
+turn, four times (the best of each, and the median of the pairs: the machine may be busy); the goal
+(issue 15) is a ratio >= 1.6 on 2 cores, printed beside what two processes of plain arithmetic gain
+on the same machine. Agreement: the example protocol's grid (18 K x 2 B x 2 grips) on the built-in rig, the
 linear rig and the linear rig with twice the USM's delay: per grip and B, the measured boundary
 (the geometric mean of the bracketing grid points) against the predicted K_min, and the onset
 frequency of the unstable points against the model's limit cycle and the poles' frequency.
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from _machine import machine_ceiling
 
-from coactbench.protocol import load_protocol, protocol_from_text
+from coactbench.protocol import load_protocol
 from coactbench.rig import load_rig, rig_from_text
 from coactbench.sweep import run_sweep
 
@@ -26,51 +27,37 @@ EXAMPLE = Path(__file__).resolve().parents[1] / "protocols" / "z_width.yaml"
 GRID_24 = "stiffness_n_per_mm: [0.5, 0.8, 1.2, 2.0, 3.0, 4.5]  # K at the tip"
 
 
-def _24_point(rig):
-    text = EXAMPLE.read_text(encoding="utf-8")
-    line = next(x for x in text.splitlines() if x.startswith("stiffness_n_per_mm:"))
-    return protocol_from_text(text.replace(line, GRID_24), rig.config, "24-point grid")
-
-
-def speed() -> None:
+def speed(pairs: int = 4) -> None:
     """`coactbench run` of the 24-point grid, each a fresh process as a user's: what a worker count costs
-    end to end (interpreter, imports, the pool's start, the points, the prediction, the summary)."""
+    end to end (interpreter, imports, the pool's start, the points, the prediction, the summary).
+    --workers 1 and 2 alternate, `pairs` times: the host is shared, and a slow spell then falls on both."""
     import shutil
+    import statistics
     import subprocess
 
     print(f"this machine's ceiling (pure arithmetic, 2 processes against 1): {machine_ceiling(20_000_000, 4):.2f}x")
     exe = shutil.which("coactbench") or "coactbench"
-    best: dict[int, float] = {}
+    times: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         protocol = Path(tmp) / "z_width_24.yaml"
         text = EXAMPLE.read_text(encoding="utf-8")
         line = next(x for x in text.splitlines() if x.startswith("stiffness_n_per_mm:"))
         protocol.write_text(text.replace(line, GRID_24), encoding="utf-8")
-        for attempt in range(2):
+        for attempt in range(pairs):
             for workers in (1, 2):
                 out = Path(tmp) / f"w{workers}-{attempt}"
                 cmd = [exe, "run", str(protocol), "--workers", str(workers), "-q", "-o", str(out / "zw")]
                 t0 = time.perf_counter()
                 subprocess.run(cmd, check=True, capture_output=True)
-                elapsed = time.perf_counter() - t0
-                best[workers] = min(best.get(workers, elapsed), elapsed)
-                print(f"24 points, coactbench run --workers {workers}: {elapsed:6.2f} s")
-    print(f"speed-up --workers 2 / --workers 1: {best[1] / best[2]:.2f}x (best of two each; goal >= 1.6x)")
-    # the sweep alone (run_sweep in this process, its imports already paid): what the pool itself gains
-    rig = load_rig()
-    loaded = _24_point(rig)
-    inside: dict[int, float] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for attempt in range(2):
-            for workers in (1, 2):
-                t0 = time.perf_counter()
-                result = run_sweep(loaded, rig, Path(tmp) / f"w{workers}-{attempt}", seed=0, workers=workers)
-                elapsed = time.perf_counter() - t0
-                assert result.status == "complete", result.reason
-                inside[workers] = min(inside.get(workers, elapsed), elapsed)
+                times[workers].append(time.perf_counter() - t0)
+            print(
+                f"24 points, coactbench run --workers 1: {times[1][-1]:6.2f} s, --workers 2: {times[2][-1]:6.2f} s "
+                f"({times[1][-1] / times[2][-1]:.2f}x)"
+            )
+    paired = [a / b for a, b in zip(times[1], times[2], strict=True)]
     print(
-        f"the sweep alone (run_sweep, imports paid): {inside[1]:.2f} s against {inside[2]:.2f} s, "
-        f"{inside[1] / inside[2]:.2f}x"
+        f"speed-up --workers 2 / --workers 1: {min(times[1]) / min(times[2]):.2f}x best of {pairs} each, "
+        f"{statistics.median(paired):.2f}x the median pair (goal >= 1.6x)"
     )
 
 

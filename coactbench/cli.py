@@ -71,9 +71,44 @@ def _register(args: list[str]) -> None:
     tidy(app)
 
 
+# run's options that take a value: the protocol is the first word after `run` that is neither one nor its value
+_RUN_VALUE_OPTIONS = frozenset(
+    {"--rig", "--device", "--out", "-o", "--seed", "--operator", "--workers", "--scheduler", "--rt-priority"}
+)
+
+
+def _warm_up_a_sweeps_pool(args: list[str]) -> None:
+    """`run` of a sweep on the simulated rig's pool: its fork server started before this process imports
+    the command (pool.warm_up_for_sweep), so that the two import the same modules side by side."""
+    rest = args[args.index("run") + 1 :]
+    protocol: str | None = None
+    options: dict[str, str] = {}
+    i = 0
+    while i < len(rest):
+        name, eq, value = rest[i].partition("=")
+        if name in _RUN_VALUE_OPTIONS:
+            if not eq:
+                i += 1
+                value = rest[i] if i < len(rest) else ""
+            options[name] = value
+        elif name.startswith("-"):
+            options[name] = ""
+        elif protocol is None:
+            protocol = name
+        i += 1
+    off_the_pool = {"--scheduler", "--dry-run", "--help", "--realtime"} & options.keys()
+    if protocol is None or off_the_pool or options.get("--workers") == "1" or options.get("--device", "sim") != "sim":
+        return
+    from .pool import warm_up_for_sweep
+
+    warm_up_for_sweep(protocol)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     args = sys.argv[1:] if argv is None else list(argv)
+    if _command_of(args) == "run":
+        _warm_up_a_sweeps_pool(args)
     _register(args)
     debug = "--debug" in args
     try:

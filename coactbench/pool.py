@@ -9,6 +9,7 @@ whatever writes (analysis files, the catalog's database) stays in the calling pr
 from __future__ import annotations
 
 import os
+import re
 import signal
 import threading
 from collections.abc import Callable, Generator, Sequence
@@ -60,6 +61,43 @@ def warm_up(preload: Sequence[str] = ()) -> None:
         start_fork_server_single_threaded()
     except (OSError, ValueError, ImportError):
         pass
+
+
+# what a sweep's point imports (sweep.run_point): the fork server loads it once, before it forks the workers
+POINT_PRELOAD = (
+    "coactbench.backends",
+    "coactbench.kinds",
+    "coactbench.protocol",
+    "coactbench.runner",
+    "coactbench.storage",
+)
+# the kinds whose protocols expand into points (Kind.points), named here so that `coactbench run` can start a
+# sweep's fork server before it imports anything of its own (tests/test_pool.py holds this to the registry)
+SWEEP_KINDS = ("z_width",)
+_KIND_LINE = re.compile(r"""^kind:[ \t]*["']?([A-Za-z_][A-Za-z0-9_]*)""", re.MULTILINE)
+
+
+def protocol_kind(path: str) -> str | None:
+    """The `kind:` a protocol file names at its top level, by a look at its text (no YAML parser, no
+    validation: that is the protocol loader's); None if the file cannot be read or names none."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read(1 << 20)
+    except (OSError, UnicodeDecodeError):
+        return None
+    match = _KIND_LINE.search(text)
+    return match.group(1) if match else None
+
+
+def warm_up_for_sweep(protocol_path: str) -> bool:
+    """Start the fork server for a sweep's points now if the protocol is a sweep's, so that it imports what a
+    point needs while this process imports the same for itself (they took turns: ~0.35 s of a 24-point
+    grid's 4.6 s on two workers). A guess at worst: a wrong one starts a server that is not used, or
+    leaves the start to the sweep as before. Returns whether it started one."""
+    if protocol_kind(protocol_path) not in SWEEP_KINDS:
+        return False
+    warm_up(POINT_PRELOAD)
+    return True
 
 
 def process_pool(

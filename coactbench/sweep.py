@@ -199,9 +199,9 @@ def run_sweep(
         raise InputError("--workers/--scheduler: the real rig runs its points one after the other")
     n_workers = max(1, workers if workers is not None else (os.cpu_count() or 1))
     if device != "serial" and scheduler is None and n_workers > 1:
-        from .pool import warm_up
+        from .pool import POINT_PRELOAD, warm_up
 
-        warm_up(_PRELOAD)  # the fork server imports what a point needs while the points are planned here
+        warm_up(POINT_PRELOAD)  # the fork server imports what a point needs while the points are planned here
     jobs = plan_jobs(loaded, rig, folder, seed=seed, device=device)
     folder.mkdir(parents=True)
     how = "sequential" if device == "serial" else (f"dask {scheduler}" if scheduler else f"pool of {n_workers}")
@@ -307,10 +307,6 @@ def _outcome(fut: Any, job: PointJob) -> dict[str, Any]:
         return {**_planned(job), "status": "failed", "reason": f"{exc.__class__.__name__}: {exc}"}
 
 
-# the modules run_point imports, loaded by the fork server before it forks the workers
-_PRELOAD = ("coactbench.backends", "coactbench.kinds", "coactbench.protocol", "coactbench.runner", "coactbench.storage")
-
-
 def _take_prediction(future: Any, prediction: dict[str, Any], status: str) -> None:
     """The pool's prediction for the analysis; a prediction that failed is made again in this process by
     the analysis, which then reports its error in its own words."""
@@ -324,11 +320,11 @@ def _take_prediction(future: Any, prediction: dict[str, Any], status: str) -> No
 
 
 def _on_pool(jobs, n_workers: int, summary, tally, stops, predict_job, prediction) -> tuple[str, str]:
-    from .pool import process_pool
+    from .pool import POINT_PRELOAD, process_pool
 
     # the fork server imports what a point needs once, so that each worker is forked with it loaded
     # instead of paying the imports itself (a point takes ~0.3 s; the imports took longer)
-    with process_pool(n_workers, _PRELOAD) as pool:
+    with process_pool(n_workers, POINT_PRELOAD) as pool:
         # first, so that a worker takes it at once: its imports and poles take as long as several points
         predicted = pool.submit(predict, predict_job)
         futures = {pool.submit(run_point, job): job for job in jobs}
