@@ -64,9 +64,16 @@ def test_device_lists_its_choices_and_refuses_others(capsys):
     assert "'usb' is not one of 'sim', 'serial'" in said
 
 
-def test_completion_is_on(capsys):
-    code = main(["--show-completion", "bash"])
+@pytest.mark.parametrize(("shell", "hook"), [("bash", "complete "), ("zsh", "compdef ")])
+def test_completion_is_on(capsys, monkeypatch, shell, hook):
+    # with shellingham installed, --show-completion is a flag and the shell is the one found among this
+    # process's ancestors: under a test runner that may be none (typer: "Shell ... not supported"), so the
+    # shell is the test's to name
+    import typer.completion
+
+    monkeypatch.setattr(typer.completion, "_get_shell_name", lambda: shell)
+    code = main(["--show-completion"])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     script = captured.out
-    assert "_coactbench_completion" in script and "complete " in script
+    assert "_coactbench_completion" in script and hook in script
