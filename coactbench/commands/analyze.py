@@ -108,17 +108,31 @@ def _checked(run: RunData, allow_modified: bool) -> Checked | None:
     return Checked(after, Verified(warning)) if after is not None and after == before else None
 
 
-def _more_than_one_run(run_files: list[Path] | None) -> bool:
-    """Whether there are files to share out: the named ones, or the run files (*.h5) in ./runs."""
+def _more_than_one_run(run_files: list[Path] | None, folder: Path) -> bool:
+    """Whether there are files to share out: the named ones, or the run files (*.h5) in the folder."""
     if run_files:
         return len(run_files) > 1
-    folder = Path("runs")
     return folder.is_dir() and sum(1 for _ in zip(range(2), folder.glob("*.h5"))) > 1
+
+
+def _folder_of(run_files: list[Path] | None) -> tuple[list[Path] | None, Path]:
+    """(the named run files, or None for a folder's runs; that folder): one folder named alone is read as
+    runs/ is by default."""
+    if not run_files:
+        return None, Path("runs")
+    folders = [p for p in run_files if p.is_dir()]
+    if not folders:
+        return run_files, Path("runs")
+    if len(run_files) > 1:
+        raise InputError(f"{folders[0]}: a folder among the names; give run files, or one folder alone")
+    return None, folders[0]
 
 
 def analyze(
     run_files: list[Path] = typer.Argument(
-        None, metavar="RUN.h5", help="Run files (default: every run in ./runs lacking a current analysis)."
+        None,
+        metavar="RUN.h5|FOLDER",
+        help="Run files, or a folder of them (default: every run in ./runs lacking a current analysis).",
     ),
     as_json: bool = typer.Option(False, "--json", help='Print {"analyses": [...]} on stdout and nothing else.'),
     allow_modified: bool = typer.Option(
@@ -135,33 +149,35 @@ def analyze(
     """Analyse runs by kind, judge them against their protocol's limits, write RUN.analysis.json.
 
     Named files are all checked before anything is written: one bad file is an error and
-    nothing is analysed. Without names, every good run in runs/ is analysed, the bad ones are
-    listed with their reasons, and the command exits 2 at the end.
+    nothing is analysed. Without names, every good run in runs/ (or in the one folder named) that
+    lacks a current analysis is analysed, the bad ones are listed with their reasons, and the
+    command exits 2 at the end.
     """
     from ..pool import default_jobs, map_in_order, warm_up
 
+    named, folder = _folder_of(run_files)
     n_jobs = default_jobs() if jobs is None else jobs
-    if n_jobs > 1 and _more_than_one_run(run_files):
+    if n_jobs > 1 and _more_than_one_run(named, folder):
         warm_up(_PRELOAD)  # the workers' imports, while this process imports its own and checks the files
     from ..storage import read_run, run_files_in
 
     bad: list[str] = []
-    if run_files:
+    if named:
         # check every file before writing anything, so bad input leaves no partial work; then read
         # them again one at a time, so a folder of long runs never sits in memory at once
         pending = []
-        for path in run_files:
+        for path in named:
             run = read_run(path, with_truth=False, channels=())
             pending.append(_pending(run, _checked(run, allow_modified)))
     else:
-        pending, bad = _pending_runs(Path("runs"))
+        pending, bad = _pending_runs(folder)
     paths = [p.path for p in pending]
     if not paths and not bad and not as_json:
-        empty = not run_files and not run_files_in(Path("runs"))
+        empty = not named and not run_files_in(folder)
         console.print(
-            "nothing to analyse: runs/ holds no run files"
+            f"nothing to analyse: {folder}/ holds no run files"
             if empty
-            else "nothing to analyse: every run in runs/ has a current analysis"
+            else f"nothing to analyse: every run in {folder}/ has a current analysis"
         )
     if all(p.light for p in pending) and sum(p.cost for p in pending) < POOL_FROM_S:
         n_jobs = 1  # less than a pool's start (the fork server's imports) to do, and none of it needs scipy
@@ -179,7 +195,7 @@ def analyze(
     try:
         for path, outcome in zip(paths, outcomes):
             if isinstance(outcome, str):  # the reason it could not be analysed
-                if run_files:
+                if named:
                     raise InputError(outcome)
                 bad.append(outcome)
                 continue
@@ -202,7 +218,7 @@ def analyze(
     if bad:
         for reason in bad:
             err.print(f"not analysed: {reason}", markup=False)
-        raise InputError(f"{len(bad)} run file(s) in runs/ could not be analysed (listed above); the others were")
+        raise InputError(f"{len(bad)} run file(s) in {folder}/ could not be analysed (listed above); the others were")
     if failed:
         raise LimitFailed(f"a limit failed in {', '.join(str(p) for p in failed)}")
     if incomplete and not allow_incomplete:

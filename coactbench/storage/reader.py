@@ -234,6 +234,8 @@ def open_run_file(path: Path | str) -> h5py.File:
     path = Path(path)
     if not path.exists():
         raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: a folder, not a run file (its runs: {path / '*.h5'})")
     try:
         return h5py.File(path, "r")
     except OSError as exc:

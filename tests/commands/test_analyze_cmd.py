@@ -45,6 +45,36 @@ def test_columns_no_result_fills_are_left_out(example_run, capsys):
     assert "limit" in header and "verdict" in header  # wall.yaml sets a limit
 
 
+def test_a_folder_named_alone_is_analysed_as_runs_is(example_run, tmp_path, capsys, monkeypatch):
+    folder = tmp_path / "lab"
+    folder.mkdir()
+    for kind in ("step", "wall"):
+        shutil.copy(example_run(kind), folder / example_run(kind).name)
+    monkeypatch.chdir(tmp_path)  # no runs/ here: the folder named is the one read
+    assert main(["analyze", "lab", "--jobs", "1"]) == 0
+    assert sorted(p.name for p in folder.glob("*.analysis.json")) == sorted(
+        analysis_path(p).name for p in folder.glob("*.h5")
+    )
+    capsys.readouterr()
+    assert main(["analyze", str(folder)]) == 0
+    said = " ".join(capsys.readouterr().out.split())  # a long path wraps at the terminal's width
+    assert said == f"nothing to analyse: every run in {folder}/ has a current analysis"
+
+
+def test_a_folder_among_run_files_or_given_as_one_is_one_line(example_run, tmp_path, capsys):
+    run = example_run("step")
+    assert main(["analyze", str(tmp_path), str(run)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: {tmp_path}: a folder among the names; give run files, or one folder alone"
+    )
+    assert (
+        main(["show", str(run)]) == 0
+        and main(["export", str(tmp_path), "--format", "csv", "-o", str(tmp_path / "x.csv")]) == 2
+    )
+    assert capsys.readouterr().err.strip() == f"error: {tmp_path}: a folder, not a run file (its runs: {tmp_path}/*.h5)"
+    assert not list(tmp_path.iterdir())
+
+
 # ---- a folder it cannot write to, a full disk (issue 12, class 4) -------------------------------------------------
 # one `error:` line naming the analysis file and the system's reason, exit 2, and no analysis file (nor a
 # temporary one) left behind; an analysis already there keeps its bytes
