@@ -107,11 +107,11 @@ def _warm_up_a_sweeps_pool(args: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
     args = sys.argv[1:] if argv is None else list(argv)
-    if _command_of(args) == "run":
-        _warm_up_a_sweeps_pool(args)
-    _register(args)
     debug = "--debug" in args
     try:
+        if _command_of(args) == "run":
+            _warm_up_a_sweeps_pool(args)
+        _register(args)  # the command's imports: a Ctrl-C during them is one line too
         # standalone mode: click itself reports usage errors (exit 2) and --help
         app(args=args, standalone_mode=True, prog_name="coactbench")
     except CoactError as exc:
@@ -136,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         err_console.print("interrupted", markup=False)
         return 130
     except SystemExit as exc:
+        if exc.code == 130:  # typer's own answer to a Ctrl-C inside a command before a run takes it over: silent
+            err_console.print("interrupted", markup=False)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except Exception as exc:
         if debug:

@@ -33,14 +33,36 @@ def default_jobs() -> int:
 
 def start_fork_server_single_threaded() -> None:
     """Start the fork server (if it is not running) with single-threaded BLAS in its environment, which
-    the workers inherit; this process's own environment is left as it was."""
-    from multiprocessing import forkserver
+    the workers inherit, and deaf to Ctrl-C; this process's own environment, handler and signal mask
+    are left as they were.
 
+    Ctrl-C is the calling process's to handle: it stops handing out work, and a worker finishes the
+    item it holds. A terminal sends it to the whole process group, and a server that got it while
+    importing its preload printed a traceback over the caller's one line. An ignored signal stays
+    ignored through fork and exec (and Python then installs no KeyboardInterrupt handler), so the
+    server is started while this process ignores SIGINT; its workers inherit that until a run takes
+    the signal over (runner: StopRequests). Meanwhile SIGINT is blocked here too: on Linux a blocked
+    signal is kept pending even while ignored, so a Ctrl-C pressed during the start is not lost but
+    reaches this process's own handler once both are restored."""
+    from multiprocessing import forkserver, resource_tracker
+
+    # the server's start starts the resource tracker first, and that start unblocks SIGINT when it is done
+    # (it blocks it to keep the tracker deaf): started before, it is left out of the window below
+    resource_tracker.ensure_running()
     saved = {name: os.environ.get(name) for name in ONE_THREAD}
     os.environ.update(dict.fromkeys(ONE_THREAD, "1"))
+    # only the main thread may set a handler: map_in_order starts its pool on a thread (its workers ignore
+    # Ctrl-C by their initializer, and analyze has warmed the server up from the main thread before)
+    deaf = threading.current_thread() is threading.main_thread()
+    if deaf:
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         forkserver.ensure_running()
     finally:
+        if deaf:
+            signal.signal(signal.SIGINT, handler if handler is not None else signal.default_int_handler)
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)

@@ -64,3 +64,45 @@ def test_a_ctrl_c_while_an_interrupted_run_is_reported_keeps_its_exit_code(monke
     monkeypatch.setattr(type(cli.app), "__call__", interrupted)  # the command itself ends interrupted
     monkeypatch.setattr(cli.err_console, "print", pressed_again)
     assert main(["run", "step.yaml"]) == 130
+
+
+def test_a_ctrl_c_before_a_run_takes_it_over_is_one_line(monkeypatch, capsys):
+    """Typer answers a KeyboardInterrupt inside a command with a silent exit 130: while `run` loads its rig,
+    before the run's own handler is installed, the user still reads that it was interrupted."""
+    from coactbench.commands import run as run_command
+
+    def pressed(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    main(["run", "--help"])  # registered, so that its module is the one patched
+    capsys.readouterr()
+    monkeypatch.setattr(run_command, "load_rig", pressed)
+    assert main(["run", "protocols/step.yaml"]) == 130
+    assert capsys.readouterr().err.strip() == "interrupted"
+
+
+def test_a_ctrl_c_at_a_sweeps_start_is_one_line_from_every_process(tmp_path):
+    """A terminal's Ctrl-C goes to the whole process group: the command and the pool's fork server, which
+    is importing its preload while the command imports its own. Sent as soon as the server exists,
+    wherever either stands then (the command may still be starting it, its SIGINT ignored): the
+    command's one line, exit 130, and no traceback from anyone."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "protocols" / "z_width.yaml"
+    cmd = [sys.executable, "-m", "coactbench.cli", "run", str(example), "-q", "-o", str(tmp_path / "zw")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.monotonic() + 60
+    # the resource tracker is started first, then the fork server: sent as the server appears
+    while proc.poll() is None and time.monotonic() < deadline and len(children.read_text().split()) < 2:
+        time.sleep(0.002)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert err.strip() == "interrupted" or err.startswith("error: sweep stopped: interrupted by the user"), err

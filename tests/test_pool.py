@@ -72,3 +72,45 @@ def test_run_starts_a_sweeps_fork_server_only_where_the_sweep_would_use_one(monk
     monkeypatch.setattr(pool, "warm_up_for_sweep", lambda path: seen.append(path) or True)
     cli._warm_up_a_sweeps_pool(args)
     assert seen == ([protocol] if protocol else [])
+
+
+def _python(code: str) -> list[str]:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()
+
+
+def test_the_fork_server_is_deaf_to_ctrl_c_and_this_process_is_as_it_was():
+    """A terminal's Ctrl-C reaches the whole process group: the server (and so an idle worker) ignores it,
+    this process keeps its handler and its signal mask."""
+    seen = _python(
+        "import signal\n"
+        "from multiprocessing import forkserver\n"
+        "from coactbench import pool\n"
+        "pool.warm_up(())\n"
+        "pid = forkserver._forkserver._forkserver_pid\n"
+        "status = dict(line.split(':\\t') for line in open(f'/proc/{pid}/status').read().splitlines() if ':\\t' in line)\n"
+        "bit = 1 << (signal.SIGINT - 1)\n"
+        "print(bool(int(status['SigIgn'], 16) & bit), signal.getsignal(signal.SIGINT) is signal.default_int_handler,\n"
+        "      signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()))\n"
+    )
+    assert seen == ["True", "True", "False"]
+
+
+def test_a_ctrl_c_while_the_server_starts_reaches_this_process_after():
+    seen = _python(
+        "import os, signal\n"
+        "from multiprocessing import forkserver\n"
+        "from coactbench import pool\n"
+        "forkserver.ensure_running = lambda: os.kill(os.getpid(), signal.SIGINT)  # pressed during the start\n"
+        "try:\n"
+        "    pool.start_fork_server_single_threaded()\n"
+        "    print('lost')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted')\n"
+        "print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)\n"
+    )
+    assert seen == ["interrupted", "True"]
