@@ -235,6 +235,7 @@ def map_in_order(
             with lock:
                 state[i] = fut
 
+    warm_up(preload)  # the server's start itself is quick, and from here (the main thread) it starts deaf to Ctrl-C
     starter = threading.Thread(target=_start_pool, name="coactbench-pool-start", daemon=True)
     starter.start()
     here_done: dict[int, tuple[bool, Any]] = {}  # index -> (ok, its result or the exception it raised)
