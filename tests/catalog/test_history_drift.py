@@ -16,6 +16,8 @@ from coactbench.cli import main
 from tests.conftest import PROTOCOLS
 
 N_BASE, N_DRIFT, DRIFT_PER_CALIBRATION = 6, 6, 0.005
+# the twelve calibrations (the module's fixture, ~12 s) are made once: both tests on one xdist worker
+pytestmark = pytest.mark.xdist_group("history_drift")
 
 
 def _rig_file(folder: Path, scale: float) -> Path:
