@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -10,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
+from ..errors import InputError
 from ..formatting import fmt_number
 
 OUTCOME_STYLE = {"pass": "green", "fail": "bold red", "marginal": "yellow", "incomplete": "bold magenta"}
@@ -111,3 +113,16 @@ def wait_for_enter(err: Console, prompt: str) -> bool:
 def jobs_option(help_text: str) -> Any:
     """`--jobs N` / `-j N`: how many processes a command spreads its files over (default: one per core)."""
     return typer.Option(None, "--jobs", "-j", min=1, metavar="N", help=help_text)
+
+
+def folder_or_files(run_files: list[Path] | None) -> tuple[list[Path] | None, Path]:
+    """(the named run files, or None for a folder's runs; that folder): a command's RUN.h5 arguments, of
+    which one folder named alone is read as runs/ is without names."""
+    if not run_files:
+        return None, Path("runs")
+    folders = [p for p in run_files if p.is_dir()]
+    if not folders:
+        return run_files, Path("runs")
+    if len(run_files) > 1:
+        raise InputError(f"{folders[0]}: a folder among the names; give run files, or one folder alone")
+    return None, folders[0]

@@ -12,7 +12,7 @@ import typer
 from rich.console import Console
 
 from ..errors import InputError, LimitFailed
-from ._render import OUTCOME_STYLE, jobs_option
+from ._render import OUTCOME_STYLE, folder_or_files, jobs_option
 
 if TYPE_CHECKING:
     from ..analyze import RunAnalysis, Verified
@@ -115,19 +115,6 @@ def _more_than_one_run(run_files: list[Path] | None, folder: Path) -> bool:
     return folder.is_dir() and sum(1 for _ in zip(range(2), folder.glob("*.h5"))) > 1
 
 
-def _folder_of(run_files: list[Path] | None) -> tuple[list[Path] | None, Path]:
-    """(the named run files, or None for a folder's runs; that folder): one folder named alone is read as
-    runs/ is by default."""
-    if not run_files:
-        return None, Path("runs")
-    folders = [p for p in run_files if p.is_dir()]
-    if not folders:
-        return run_files, Path("runs")
-    if len(run_files) > 1:
-        raise InputError(f"{folders[0]}: a folder among the names; give run files, or one folder alone")
-    return None, folders[0]
-
-
 def analyze(
     run_files: list[Path] = typer.Argument(
         None,
@@ -155,7 +142,7 @@ def analyze(
     """
     from ..pool import default_jobs, map_in_order, warm_up
 
-    named, folder = _folder_of(run_files)
+    named, folder = folder_or_files(run_files)
     n_jobs = default_jobs() if jobs is None else jobs
     if n_jobs > 1 and _more_than_one_run(named, folder):
         warm_up(_PRELOAD)  # the workers' imports, while this process imports its own and checks the files

@@ -8,6 +8,7 @@ import typer
 from rich.console import Console
 
 from ..errors import InputError, LimitFailed
+from ._render import folder_or_files
 
 console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -19,14 +20,16 @@ def register(app: typer.Typer) -> None:
 
 def report(
     run_files: list[Path] = typer.Argument(
-        None, metavar="RUN.h5", help="Analysed run files (default: every analysed run in ./runs)."
+        None,
+        metavar="RUN.h5|FOLDER",
+        help="Analysed run files, or a folder of them (default: every analysed run in ./runs).",
     ),
     output: Path = typer.Option(
         None,
         "-o",
         "--output",
         metavar="report.html",
-        help="The HTML file to write (default: report.html, or runs/report.html when no run is given).",
+        help="The HTML file to write (default: report.html, or FOLDER/report.html for a folder's runs).",
     ),
     allow_modified: bool = typer.Option(
         False, "--allow-modified", help="Report runs whose samples no longer match their recorded SHA-256."
@@ -35,14 +38,15 @@ def report(
     """Write one HTML report (figures inline, no network needed) of analysed runs; exit 3 if a limit failed."""
     from ..report import analyzed_runs_in, write_report  # matplotlib is slow to import: only when needed
 
-    if run_files:
-        paths = list(run_files)
+    named, folder = folder_or_files(run_files)
+    if named:
+        paths = list(named)
         out = output or Path("report.html")
     else:
-        folder = Path("runs")
         paths, skipped = analyzed_runs_in(folder)
         if not paths:
-            raise InputError(f"{folder}: no run there has a current analysis; run `coactbench analyze` first")
+            again = "" if folder == Path("runs") else f" {folder}"
+            raise InputError(f"{folder}: no run there has a current analysis; run `coactbench analyze{again}` first")
         for path in skipped:
             err.print(f"note: {path} left out: it has no current analysis (run `coactbench analyze`)", markup=False)
         out = output or folder / "report.html"

@@ -77,6 +77,19 @@ def test_no_argument_reports_every_analyzed_run_in_runs(step_copy, example_run, 
     assert "step-response" in page and "wall-10deg" not in page
 
 
+def test_a_folder_named_alone_is_reported_as_runs_is(step_copy, tmp_path, capsys):
+    folder = step_copy.parent
+    assert main(["report", str(folder)]) == 2
+    assert _error_line(capsys.readouterr().err) == (
+        f"error: {folder}: no run there has a current analysis; run `coactbench analyze {folder}` first"
+    )
+    assert main(["analyze", str(folder)]) in (0, 3)
+    capsys.readouterr()
+    assert main(["report", str(folder)]) == 0
+    assert f"wrote {folder / 'report.html'}" in " ".join(capsys.readouterr().out.split())
+    assert "step-response" in (folder / "report.html").read_text(encoding="utf-8")
+
+
 def test_no_argument_and_nothing_analyzed(step_copy, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["report"]) == 2
