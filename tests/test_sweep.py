@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 from pathlib import Path
 
@@ -186,3 +187,24 @@ def test_the_pool_predicts_beside_the_points_and_agrees_with_the_loop(
     monkeypatch.setattr(z_width, "predict", refuse)  # the workers, forked by the fork server, keep theirs
     again = run_sweep(small, paper_rig, tmp_path / "pool", seed=7, workers=2)
     assert again.status == "complete" and again.results == pool_sweep[0].results
+
+
+def test_show_of_a_sweep_folder_says_how_it_ended_and_its_results(pool_sweep, tmp_path, capsys):
+    result, _ = pool_sweep
+    assert main(["show", str(result.folder)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert f"sweep zw-small (z_width): complete; {len(result.points)} of {len(result.points)} points complete" in out
+    assert "seed 7, pool of 2" in out and "Z-width boundary: min stable K (N/mm)" in out
+    assert f"{result.folder}: {len(result.points)} run file(s)" in out
+    assert main(["show", str(result.folder), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["sweep"]["points_complete"] == len(result.points) and doc["sweep"]["status"] == "complete"
+    assert "boundary" in doc["sweep"]["results"] and "points" not in doc["sweep"]["results"]  # the runs are listed
+    assert len(doc["runs"]) == len(result.points)
+    # a summary it cannot read is said, and the folder's runs are still listed
+    copy = tmp_path / "zw"
+    shutil.copytree(result.folder, copy)
+    (copy / SUMMARY).write_text("{not json", encoding="utf-8")
+    assert main(["show", str(copy)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert out.startswith(f"note: {copy / SUMMARY}: cannot read the sweep summary") and "run file(s)" in out

@@ -126,3 +126,40 @@ def folder_or_files(run_files: list[Path] | None) -> tuple[list[Path] | None, Pa
     if len(run_files) > 1:
         raise InputError(f"{folders[0]}: a folder among the names; give run files, or one folder alone")
     return None, folders[0]
+
+
+def print_sweep_results(console: Console, results: dict) -> None:
+    """A Z-width sweep's results as `run` ends with them: the boundary rows, and the oscillation well outside."""
+    rows = (results.get("boundary") or {}).get("value") or []
+    table = Table(title="Z-width boundary: min stable K (N/mm)")
+    for col in ("grip", "B (N·s/m)", "measured", "predicted", "agreement", "f measured (Hz)", "f poles (Hz)"):
+        table.add_column(col)
+    # the oscillation well outside: the rig's, the model's limit cycle, and the poles' (while the contact holds)
+    outside = Table(title="Well outside the boundary (each row's softest K): the oscillation (Hz)")
+    for col in ("grip", "B (N·s/m)", "K (N/mm)", "measured", "model's limit cycle", "agreement", "poles"):
+        outside.add_column(col)
+
+    def num(v, fmt="{:.3g}"):
+        return "-" if v is None else fmt.format(v)
+
+    for r in rows:
+        table.add_row(
+            r["grip"],
+            num(r["damping_n_s_per_m"]),
+            num(r["measured_boundary_k_n_per_mm"]),
+            num(r["predicted_min_stable_k_n_per_mm"]),
+            num(r["agreement_percent"], "{:+.1f} %"),
+            num(r["measured_frequency_hz"]),
+            num(r["predicted_frequency_hz"]),
+        )
+        outside.add_row(
+            r["grip"],
+            num(r["damping_n_s_per_m"]),
+            num(r.get("outside_k_n_per_mm")),
+            num(r.get("outside_measured_frequency_hz")),
+            num(r.get("outside_predicted_frequency_hz")),
+            num(r.get("outside_frequency_agreement_percent"), "{:+.1f} %"),
+            num(r.get("outside_poles_frequency_hz")),
+        )
+    console.print(table)
+    console.print(outside)

@@ -19,7 +19,7 @@ from ..protocol import load_protocol
 from ..rig import load_rig
 from ..runner import run_protocol
 from ..storage import run_file_name
-from ._render import wait_for_enter
+from ._render import print_sweep_results, wait_for_enter
 
 console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 
@@ -305,45 +305,7 @@ def _run_sweep(
     if result.status != "complete":
         raise DeviceError(f"sweep {result.status}: {result.reason}; finished points kept in {result.folder}")
     if not quiet:
-        _print_sweep(result.results)
-
-
-def _print_sweep(results: dict) -> None:
-    from rich.table import Table
-
-    rows = (results.get("boundary") or {}).get("value") or []
-    table = Table(title="Z-width boundary: min stable K (N/mm)")
-    for col in ("grip", "B (N·s/m)", "measured", "predicted", "agreement", "f measured (Hz)", "f poles (Hz)"):
-        table.add_column(col)
-    # the oscillation well outside: the rig's, the model's limit cycle, and the poles' (while the contact holds)
-    outside = Table(title="Well outside the boundary (each row's softest K): the oscillation (Hz)")
-    for col in ("grip", "B (N·s/m)", "K (N/mm)", "measured", "model's limit cycle", "agreement", "poles"):
-        outside.add_column(col)
-
-    def num(v, fmt="{:.3g}"):
-        return "-" if v is None else fmt.format(v)
-
-    for r in rows:
-        table.add_row(
-            r["grip"],
-            num(r["damping_n_s_per_m"]),
-            num(r["measured_boundary_k_n_per_mm"]),
-            num(r["predicted_min_stable_k_n_per_mm"]),
-            num(r["agreement_percent"], "{:+.1f} %"),
-            num(r["measured_frequency_hz"]),
-            num(r["predicted_frequency_hz"]),
-        )
-        outside.add_row(
-            r["grip"],
-            num(r["damping_n_s_per_m"]),
-            num(r.get("outside_k_n_per_mm")),
-            num(r.get("outside_measured_frequency_hz")),
-            num(r.get("outside_predicted_frequency_hz")),
-            num(r.get("outside_frequency_agreement_percent"), "{:+.1f} %"),
-            num(r.get("outside_poles_frequency_hz")),
-        )
-    console.print(table)
-    console.print(outside)
+        print_sweep_results(console, result.results)
 
 
 def _brief_operator(p, duration_s: float, devices, err: Console) -> None:

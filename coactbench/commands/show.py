@@ -2,7 +2,8 @@
 
 A run file: metadata, status, channels, events, timing and size. A folder (default ./runs):
 every run file in it with its kind, status, start, duration and analysis (current, with its
-verdict, stale, or none), so a technician sees at a glance what is left to analyse or redo.
+verdict, stale, or none), so a technician sees at a glance what is left to analyse or redo; a
+sweep's folder first says how the sweep ended and shows its results as `run` ended with them.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from rich.text import Text
 
 from ..errors import InputError
 from ..storage import read_run, timing_stats
-from ._render import OUTCOME_STYLE
+from ._render import OUTCOME_STYLE, print_sweep_results
 
 console = Console(highlight=False)
 
@@ -185,13 +186,48 @@ def _range(values) -> tuple[str, str]:
 ANALYSIS_STYLE = {**OUTCOME_STYLE, "no limits": "", "stale": "yellow", "not analysed": "dim"}
 
 
+def _sweep_of(folder: Path) -> tuple[dict | None, str | None]:
+    """A sweep folder's summary as `show` tells it (None for a plain folder), or why it cannot be read."""
+    from ..sweep import SUMMARY, read_summary
+
+    if not (folder / SUMMARY).is_file():
+        return None, None
+    try:
+        doc = read_summary(folder)
+    except InputError as exc:
+        return None, str(exc)
+    points = doc.get("points") or []
+    results = {k: v for k, v in (doc.get("results") or {}).items() if k != "points"}  # the runs are listed below
+    return {
+        **{
+            k: doc.get(k) for k in ("kind", "name", "status", "reason", "seed", "runner", "started_utc", "finished_utc")
+        },
+        "points": len(points),
+        "points_complete": sum(1 for p in points if p.get("status") == "complete"),
+        "results": results,
+    }, None
+
+
 def _show_folder(folder: Path, as_json: bool) -> None:
     from ..analyze import folder_listing
 
     rows = folder_listing(folder)
+    sweep, unreadable = _sweep_of(folder) if folder.is_dir() else (None, None)
     if as_json:
-        print(json.dumps({"folder": str(folder), "runs": rows}, indent=2, default=str))
+        doc = {"folder": str(folder), **({"sweep": sweep} if sweep else {}), "runs": rows}
+        print(json.dumps(doc, indent=2, default=str))
         return
+    if unreadable:
+        console.print(f"note: {unreadable}", markup=False)
+    if sweep:
+        ended = sweep["status"] + (f" ({sweep['reason']})" if sweep.get("reason") else "")
+        console.print(
+            f"sweep {sweep['name']} ({sweep['kind']}): {ended}; {sweep['points_complete']} of {sweep['points']} "
+            f"points complete; seed {sweep['seed']}, {sweep['runner']}, started {sweep['started_utc']}",
+            markup=False,
+        )
+        if (sweep["results"].get("boundary") or {}).get("value"):
+            print_sweep_results(console, sweep["results"])
     table = Table(title=Text(f"{folder}: {len(rows)} run file(s)"), title_justify="left")
     # in a narrow terminal the kind goes first (the file name carries the protocol's name),
     # then the file name gives way (…); never the status or the verdict
