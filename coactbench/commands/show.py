@@ -218,13 +218,14 @@ def _show_folder(folder: Path, as_json: bool) -> None:
         print(json.dumps(doc, indent=2, default=str))
         return
     if unreadable:
-        console.print(f"note: {unreadable}", markup=False)
+        console.print(f"note: {unreadable}", markup=False, soft_wrap=True)  # a path is never broken
     if sweep:
         ended = sweep["status"] + (f" ({sweep['reason']})" if sweep.get("reason") else "")
         console.print(
             f"sweep {sweep['name']} ({sweep['kind']}): {ended}; {sweep['points_complete']} of {sweep['points']} "
             f"points complete; seed {sweep['seed']}, {sweep['runner']}, started {sweep['started_utc']}",
             markup=False,
+            soft_wrap=True,
         )
         if (sweep["results"].get("boundary") or {}).get("value"):
             print_sweep_results(console, sweep["results"])
