@@ -203,24 +203,30 @@ def run_sweep(
 
         warm_up(POINT_PRELOAD)  # the fork server imports what a point needs while the points are planned here
     jobs = plan_jobs(loaded, rig, folder, seed=seed, device=device)
-    folder.mkdir(parents=True)
-    how = "sequential" if device == "serial" else (f"dask {scheduler}" if scheduler else f"pool of {n_workers}")
-    summary = _Summary(loaded, rig, folder, jobs, how, seed)
-    tally = _Tally(len(jobs), progress)
-    # on a pool or a cluster the prediction runs beside the points; in order, after them (as before)
-    prediction: dict[str, Any] = {}
-    predict_job = PredictJob(loaded.text, loaded.source, rig)
-    with StopRequests() as stops:
-        try:
-            if device == "serial" or (scheduler is None and n_workers == 1):
-                status, reason = _sequential(jobs, loaded, summary, tally, stops, prompt)
-            elif scheduler is not None:
-                status, reason = _on_dask(jobs, scheduler, summary, tally, stops, predict_job, prediction)
-            else:
-                status, reason = _on_pool(jobs, n_workers, summary, tally, stops, predict_job, prediction)
-        except BaseException as exc:
-            summary.finish("failed", f"{exc.__class__.__name__}: {exc}", {})
-            raise
+    # a cluster that cannot be reached is bad input: found before the folder is made, so nothing is written
+    client = _dask_client(scheduler) if scheduler is not None else None
+    try:
+        folder.mkdir(parents=True)
+        how = "sequential" if device == "serial" else (f"dask {scheduler}" if scheduler else f"pool of {n_workers}")
+        summary = _Summary(loaded, rig, folder, jobs, how, seed)
+        tally = _Tally(len(jobs), progress)
+        # on a pool or a cluster the prediction runs beside the points; in order, after them (as before)
+        prediction: dict[str, Any] = {}
+        predict_job = PredictJob(loaded.text, loaded.source, rig)
+        with StopRequests() as stops:
+            try:
+                if client is not None:
+                    status, reason = _on_dask(jobs, client, summary, tally, stops, predict_job, prediction)
+                elif device == "serial" or n_workers == 1:
+                    status, reason = _sequential(jobs, loaded, summary, tally, stops, prompt)
+                else:
+                    status, reason = _on_pool(jobs, n_workers, summary, tally, stops, predict_job, prediction)
+            except BaseException as exc:
+                summary.finish("failed", f"{exc.__class__.__name__}: {exc}", {})
+                raise
+    finally:
+        if client is not None:
+            client.close()
     points = summary.doc["points"]
     results = _sweep_results(loaded, rig, points, prediction.get("value")) if status == "complete" else {}
     summary.finish(status, reason, results)
@@ -343,43 +349,46 @@ def _on_pool(jobs, n_workers: int, summary, tally, stops, predict_job, predictio
         return status, reason
 
 
-def _on_dask(jobs, scheduler: str, summary, tally, stops, predict_job, prediction) -> tuple[str, str]:
+def _dask_client(scheduler: str) -> Any:
+    """A client of the Dask cluster at `scheduler` (InputError if it cannot be reached)."""
     try:
         from distributed import Client
-        from distributed import wait as dask_wait
     except ImportError as exc:  # pragma: no cover - distributed is a dependency
         raise InputError(f"--scheduler: dask.distributed is not installed ({exc})") from exc
     try:
-        client = Client(scheduler, timeout=10)
+        return Client(scheduler, timeout=10)
     except OSError as exc:
         raise InputError(f"--scheduler: cannot reach the Dask scheduler at {scheduler} ({exc})") from exc
-    with client:
-        threads = sum(client.nthreads().values()) or 1
-        predicted = client.submit(predict, predict_job, pure=False, key=f"predict-{os.getpid()}")
-        # pure=False: a point is a run with side effects (its file), never to be deduplicated or cached
-        futures = {
-            client.submit(run_point, job, pure=False, key=f"point-{job.label}-{os.getpid()}"): job for job in jobs
-        }
-        tally.show(min(threads, len(jobs)))
 
-        def wait(pending):
-            try:
-                res = dask_wait(list(pending), timeout=0.2, return_when="FIRST_COMPLETED")
-            except TimeoutError:
-                return set(), pending
-            return set(res.done), set(res.not_done)
 
-        def cancel(pending):
-            waiting = [f for f in pending if f.status == "pending" and f.key not in _processing(client)]
-            client.cancel(waiting)
-            return set(pending) - set(waiting)
+def _on_dask(jobs, client, summary, tally, stops, predict_job, prediction) -> tuple[str, str]:
+    """The points on a Dask cluster, through the caller's client (run_sweep closes it)."""
+    from distributed import wait as dask_wait
 
-        def running_of(pending):
-            return min(threads, len(pending))
+    threads = sum(client.nthreads().values()) or 1
+    predicted = client.submit(predict, predict_job, pure=False, key=f"predict-{os.getpid()}")
+    # pure=False: a point is a run with side effects (its file), never to be deduplicated or cached
+    futures = {client.submit(run_point, job, pure=False, key=f"point-{job.label}-{os.getpid()}"): job for job in jobs}
+    tally.show(min(threads, len(jobs)))
 
-        status, reason = _drain(futures, summary, tally, stops, wait, running_of, cancel)
-        _take_prediction(predicted, prediction, status)
-        return status, reason
+    def wait(pending):
+        try:
+            res = dask_wait(list(pending), timeout=0.2, return_when="FIRST_COMPLETED")
+        except TimeoutError:
+            return set(), pending
+        return set(res.done), set(res.not_done)
+
+    def cancel(pending):
+        waiting = [f for f in pending if f.status == "pending" and f.key not in _processing(client)]
+        client.cancel(waiting)
+        return set(pending) - set(waiting)
+
+    def running_of(pending):
+        return min(threads, len(pending))
+
+    status, reason = _drain(futures, summary, tally, stops, wait, running_of, cancel)
+    _take_prediction(predicted, prediction, status)
+    return status, reason
 
 
 def _processing(client: Any) -> set[str]:

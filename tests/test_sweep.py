@@ -208,3 +208,19 @@ def test_show_of_a_sweep_folder_says_how_it_ended_and_its_results(pool_sweep, tm
     assert main(["show", str(copy)]) == 0
     out = " ".join(capsys.readouterr().out.split())
     assert out.startswith(f"note: {copy / SUMMARY}: cannot read the sweep summary") and "run file(s)" in out
+
+
+def test_a_cluster_that_cannot_be_reached_is_one_sentence_and_writes_nothing(tmp_path, small, paper_rig, monkeypatch):
+    import distributed
+
+    def refused(address, timeout):  # what Client raises after its timeout when nothing listens there
+        raise OSError(f"Timed out trying to connect to {address} after {timeout} s")
+
+    monkeypatch.setattr(distributed, "Client", refused)
+    with pytest.raises(InputError) as exc:
+        run_sweep(small, paper_rig, tmp_path / "zw", seed=0, scheduler="tcp://127.0.0.1:9")
+    assert str(exc.value) == (
+        "--scheduler: cannot reach the Dask scheduler at tcp://127.0.0.1:9 "
+        "(Timed out trying to connect to tcp://127.0.0.1:9 after 10 s)"
+    )
+    assert not list(tmp_path.iterdir())

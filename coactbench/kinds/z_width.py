@@ -118,7 +118,8 @@ class ZWidthProtocol(WallSide, CommonProtocol):
         low = 0.0 if info.field_name == "damping_n_s_per_m" else 1e-12
         for v in values:
             if not (math.isfinite(v) and v >= low):
-                raise ValueError(f"{v:g} is not a {'damping' if low == 0 else 'stiffness'} (give values > 0)")
+                what, give = ("damping", ">= 0") if low == 0 else ("stiffness", "> 0")
+                raise ValueError(f"{v:g} is not a {what} (give values {give})")
         if any(b <= a for a, b in itertools.pairwise(values)):
             raise ValueError("give the values in increasing order, each once")
         return values
