@@ -34,6 +34,14 @@ def _kv_table(title: str, rows: list[tuple[str, Any]]) -> Table:
     return table
 
 
+def _duration(p: dict[str, Any]) -> str:
+    """The run's length; a sweep's (its kind's derived `points`) per point and in all."""
+    points = (p.get("derived") or {}).get("points")
+    if isinstance(points, int) and points > 1:
+        return f"{p['duration_s']:.6g} s a point, {points} points: {points * p['duration_s']:.6g} s of runs"
+    return f"{p['duration_s']:.6g} s"
+
+
 def render_plan(out: Console, p: dict[str, Any], *, segments: bool = False) -> None:
     """A plan (planning.plan) as tables; with `segments`, its schedule too."""
     out.print(
@@ -45,7 +53,7 @@ def render_plan(out: Console, p: dict[str, Any], *, segments: bool = False) -> N
                 ("kind", p["kind"]),
                 ("name", p["name"]),
                 ("description", p["description"] or "-"),
-                ("duration", f"{p['duration_s']:.6g} s"),
+                ("duration", _duration(p)),
                 ("command rate", f"{p['command_hz']:g} Hz"),
                 ("sample rate", f"{p['sample_hz']:g} Hz ({p['samples_per_command']} samples per command)"),
                 ("settle", f"{p['settle_s']:g} s"),

@@ -292,6 +292,12 @@ def test_show_prints_the_plan(capsys):
         assert words in out, words
 
 
+def test_a_sweeps_plan_gives_its_length_a_point_and_in_all(capsys):
+    assert main(["protocol", "show", str(EXAMPLES / "z_width.yaml")]) == 0
+    out = capsys.readouterr().out
+    assert "4.1 s a point, 72 points: 295.2 s of runs" in out
+
+
 @pytest.mark.parametrize("name", ["step.yaml", "mls.yaml", "free.yaml", "sweep.yaml", "wall.yaml"])
 def test_show_json_is_one_object(name, capsys):
     assert main(["protocol", "show", str(EXAMPLES / name), "--json"]) == 0
