@@ -208,13 +208,40 @@ def _sweep_of(folder: Path) -> tuple[dict | None, str | None]:
     }, None
 
 
+# what a writer killed at the wrong moment leaves beside the runs (storage/writer.py): hidden, never a run
+_LEFTOVERS = (
+    (".creating", "a run file being made when its writer was killed: it holds no samples of a run"),
+    (".closing", "the unfinished compressed copy of {run}, whose writer was killed while closing it"),
+)
+
+
+def _leftovers(folder: Path) -> list[tuple[Path, int, str]]:
+    """The leftovers of killed writers in a folder: (path, bytes, what it is); any of them may be deleted."""
+    found = []
+    for suffix, what in _LEFTOVERS:
+        for path in sorted(folder.glob(f".*.h5{suffix}")):
+            run = path.with_name(path.name[1 : -len(suffix)])
+            told = what.format(run=run.name) + ("" if suffix == ".creating" or run.exists() else " (no longer here)")
+            try:
+                found.append((path, path.stat().st_size, told))
+            except OSError:
+                continue
+    return found
+
+
 def _show_folder(folder: Path, as_json: bool) -> None:
     from ..analyze import folder_listing
 
     rows = folder_listing(folder)
     sweep, unreadable = _sweep_of(folder) if folder.is_dir() else (None, None)
+    leftovers = _leftovers(folder) if folder.is_dir() else []
     if as_json:
-        doc = {"folder": str(folder), **({"sweep": sweep} if sweep else {}), "runs": rows}
+        doc = {
+            "folder": str(folder),
+            **({"sweep": sweep} if sweep else {}),
+            "runs": rows,
+            **({"leftovers": [{"file": p.name, "bytes": n, "what": w} for p, n, w in leftovers]} if leftovers else {}),
+        }
         print(json.dumps(doc, indent=2, default=str))
         return
     if unreadable:
@@ -257,6 +284,8 @@ def _show_folder(folder: Path, as_json: bool) -> None:
             cells.insert(1, Text(r.get("kind", "")))
         table.add_row(*cells)
     console.print(table)
+    for path, size, what in leftovers:
+        console.print(f"note: {path} ({size / 1e6:.2g} MB): {what}; it may be deleted", markup=False, soft_wrap=True)
     waiting = sum(r.get("analysis") in ("stale", "not analysed") for r in rows)
     if waiting:
         console.print(f"{waiting} run(s) without a current analysis: `coactbench analyze` analyses them", markup=False)

@@ -8,6 +8,7 @@ random-moment campaign on `--realtime` runs is benchmarks/campaign_sigkill.py.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -136,3 +137,22 @@ def test_a_finished_run_is_in_its_final_form_and_leaves_no_copy(tmp_path, refere
         assert f.attrs["status"] == "complete"
         assert h5py.check_string_dtype(f["events"].dtype["message"])
     assert not list(reference.path.parent.glob(".*.closing"))
+
+
+def test_the_copy_a_kill_left_is_shown_beside_the_intact_run(tmp_path, capsys):
+    """What the kill before the rename leaves: the run file, whole, and its finished copy under a hidden name,
+    which `show` of the folder names as a leftover that may be deleted (it never lists it as a run)."""
+    out = tmp_path / "killed.h5"
+    assert _run_killed(out, KILLS["before the rename"]).returncode == -9
+    copy = tmp_path / ".killed.h5.closing"
+    assert copy.is_file()
+    assert main(["show", str(tmp_path)]) == 0
+    said = capsys.readouterr().out
+    assert "1 run file(s)" in said  # the title: the path before it may wrap
+    note = next(line for line in said.splitlines() if line.startswith("note: "))
+    assert note.startswith(f"note: {copy} (") and note.endswith(
+        "MB): the unfinished compressed copy of killed.h5, whose writer was killed while closing it; it may be deleted"
+    )
+    assert main(["show", str(tmp_path), "--json"]) == 0
+    (left,) = json.loads(capsys.readouterr().out)["leftovers"]
+    assert left["file"] == copy.name and left["bytes"] == copy.stat().st_size
