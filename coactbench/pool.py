@@ -51,8 +51,8 @@ def start_fork_server_single_threaded() -> None:
     resource_tracker.ensure_running()
     saved = {name: os.environ.get(name) for name in ONE_THREAD}
     os.environ.update(dict.fromkeys(ONE_THREAD, "1"))
-    # only the main thread may set a handler: map_in_order starts its pool on a thread (its workers ignore
-    # Ctrl-C by their initializer, and analyze has warmed the server up from the main thread before)
+    # only the main thread may set a handler (map_in_order, whose pool starts on a thread, warms the server
+    # up from its caller's thread first; its workers ignore Ctrl-C by their initializer besides)
     deaf = threading.current_thread() is threading.main_thread()
     if deaf:
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
@@ -113,8 +113,8 @@ def protocol_kind(path: str) -> str | None:
 
 def warm_up_for_sweep(protocol_path: str) -> bool:
     """Start the fork server for a sweep's points now if the protocol is a sweep's, so that it imports what a
-    point needs while this process imports the same for itself (they took turns: ~0.35 s of a 24-point
-    grid's 4.6 s on two workers). A guess at worst: a wrong one starts a server that is not used, or
+    point needs while this process imports the same for itself (they took turns: about 0.5 s of the 6 s a
+    24-point grid took on two workers). A guess at worst: a wrong one starts a server that is not used, or
     leaves the start to the sweep as before. Returns whether it started one."""
     if protocol_kind(protocol_path) not in SWEEP_KINDS:
         return False
