@@ -2,14 +2,18 @@
 
 - **csv**: the importer's canonical columns `t, command, constraint, link, force_x, force_y,
   force_z` and `mode` (which the importer reads when present), every number written with 17 significant digits (a float64 survives the text
-  exactly), and beside it `<stem>.protocol.yaml` and `<stem>.rig.yaml` (the run's protocol and
-  rig), so `coactbench import FILE.csv --kind K --protocol … --rig …` gives the same analysis;
+  exactly), then the devices' clocks where the run has them (`usm_board_t`, `force_frame`: a serial
+  run's, decision 0021; the importer records them as columns not imported), and beside it
+  `<stem>.protocol.yaml` and `<stem>.rig.yaml` (the run's protocol and rig), so
+  `coactbench import FILE.csv --kind K --protocol … --rig …` gives the same analysis;
 - **mat**: MATLAB v5 (`scipy.io.savemat`): one vector per channel named as the CSV's columns
-  (`import` reads them back too), `mode` and `tick_late`, a struct `units` (channel -> unit), a
+  (`import` reads them back too), `mode`, `tick_late` and the devices' clocks where the run has
+  them, a struct `units` (channel -> unit), a
   struct `mode_names`, a struct `run` with the root attributes, and the protocol and rig texts;
 - **nexus**: an NXroot with `default` -> NXentry `entry` -> NXdata `data` (the constraint against
   t, the command and the link as auxiliary signals), labelled force columns as their own
-  datasets, the mode with its enumeration written out, the run's attributes, protocol and rig.
+  datasets, the mode with its enumeration written out, the devices' clocks where the run has them,
+  the run's attributes, protocol and rig.
 
 The run file is only read. Every check comes before the first byte is written, and each output
 is written beside its place and renamed, so a refused or failed export leaves nothing behind.
@@ -28,7 +32,7 @@ import yaml
 
 from .errors import InputError
 from .storage import RunData, os_error_reason, read_run, write_text_atomic
-from .storage.layout import FORCE_COLUMNS, MODE_NAMES
+from .storage.layout import FORCE_COLUMNS, MODE_NAMES, STAMP_NAMES
 
 FORMATS = ("csv", "mat", "nexus")
 SUFFIX = {"csv": ".csv", "mat": ".mat", "nexus": ".nxs"}
@@ -56,8 +60,14 @@ def columns_of(run: RunData) -> dict[str, np.ndarray]:
     return out
 
 
+def stamps_of(run: RunData) -> dict[str, np.ndarray]:
+    """The devices' own clocks the run recorded (a serial run's; none for the simulated rig), in their order."""
+    return {name: np.asarray(run.samples[name]) for name in STAMP_NAMES if name in run.samples}
+
+
 def units_of(run: RunData) -> dict[str, str]:
-    units = {name: run.units[name] for name in ("t", "command", "constraint", "link", "mode", "tick_late")}
+    names = ("t", "command", "constraint", "link", "mode", "tick_late", *stamps_of(run))
+    units = {name: run.units[name] for name in names}
     units.update(dict.fromkeys(FORCE_COLUMNS, run.units["force"]))
     return units
 
@@ -129,8 +139,16 @@ def csv_text(run: RunData) -> str:
     cols = columns_of(run)
     table = np.column_stack([cols[name] for name in CSV_COLUMNS])
     modes = np.asarray(run.samples["mode"], dtype=int).tolist()
-    lines = [",".join((*CSV_COLUMNS, CSV_MODE))]
-    lines += [",".join(f"{v:.17g}" for v in row) + f",{m}" for row, m in zip(table.tolist(), modes)]
+    stamps = stamps_of(run)
+    lines = [",".join((*CSV_COLUMNS, CSV_MODE, *stamps))]
+    # a frame counter is an integer and a board clock a float: each in its own exact form
+    extra = list(zip(*(v.tolist() for v in stamps.values()))) if stamps else [()] * run.n
+    lines += [
+        ",".join(
+            (*(f"{v:.17g}" for v in row), str(m), *(f"{v:.17g}" if isinstance(v, float) else str(v) for v in more))
+        )
+        for row, m, more in zip(table.tolist(), modes, extra)
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -152,6 +170,7 @@ def write_mat(run: RunData, path: Path) -> None:
     data: dict[str, Any] = {name: cols[name] for name in CSV_COLUMNS}
     data["mode"] = np.asarray(run.samples["mode"], dtype=np.uint8)
     data["tick_late"] = np.asarray(run.samples["tick_late"], dtype=float)
+    data.update(stamps_of(run))
     data["units"] = units_of(run)
     data["mode_names"] = {name: value for value, name in MODE_NAMES.items()}
     data["run"] = _mat_safe(run.attrs)
@@ -205,6 +224,9 @@ def _nexus_into(run: RunData, target: Any) -> None:
         )
         late = data.create_dataset("tick_late", data=np.asarray(run.samples["tick_late"], dtype=float))
         late.attrs.update({"units": "s", "long_name": "tick_late (s)"})
+        for name, values in stamps_of(run).items():
+            ds = data.create_dataset(name, data=values)
+            ds.attrs.update({"units": units[name], "long_name": f"{name} ({units[name]})"})
         force = entry.create_group("force")
         force.attrs.update(
             {

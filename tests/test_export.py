@@ -261,3 +261,61 @@ def test_a_csv_export_whose_sidecar_does_not_fit_takes_the_csv_back(example_run,
         assert proc.returncode == 2, proc.stderr
         one_error(proc.stderr, _export_error(folder / "step.protocol.yaml", "No space left on device"))
         assert leftovers(folder) == ["step.h5"]
+
+
+def _stamped(example_run, path: Path):
+    """The step example's samples recorded again with the devices' clocks, as the serial rig records them
+    (decision 0021): the board's clock 1.25 s ahead of the run's, the force frames counted from 40."""
+    from coactbench.storage import RunWriter
+
+    src = read_run(example_run("step"), with_truth=False)
+    s = src.samples
+    w = RunWriter(
+        path,
+        attrs={"kind": "step", "name": "step-response", "sample_hz": 1000.0},
+        protocol_yaml=src.protocol_yaml,
+        rig_yaml=src.rig_yaml,
+        stamps=True,
+    )
+    for i in range(src.n):
+        t = float(s["t"][i])
+        force = tuple(float(v) for v in s["force"][i])
+        row = (float(s["command"][i]), float(s["constraint"][i]), float(s["link"][i]))
+        w.append(t, *row, force, int(s["mode"][i]), float(s["tick_late"][i]), None, (1.25 + t + 1e-7 * i, 40 + i))
+    w.close("complete")
+    return read_run(path)
+
+
+def test_the_devices_clocks_are_exported_where_the_run_has_them(example_run, tmp_path):
+    run = _stamped(example_run, tmp_path / "serial.h5")
+    board, frames = run.samples["usm_board_t"], run.samples["force_frame"]
+    # csv: after the mode, each in its exact form; `import` takes the rest back and says what it left
+    csv = tmp_path / "serial.csv"
+    assert main(["export", str(run.path), "--format", "csv", "-o", str(csv)]) == 0
+    lines = csv.read_text(encoding="utf-8").splitlines()
+    assert lines[0].endswith(",mode,usm_board_t,force_frame")
+    table = np.genfromtxt(csv, delimiter=",", names=True)
+    np.testing.assert_array_equal(table["usm_board_t"], board)
+    np.testing.assert_array_equal(table["force_frame"].astype(np.int64), frames)
+    assert lines[1].split(",")[-1] == "40"
+    back = tmp_path / "back.h5"
+    sidecar = {"--protocol": tmp_path / "serial.protocol.yaml", "--rig": tmp_path / "serial.rig.yaml"}
+    args = ["import", str(csv), "--kind", "step", *(f"{k}={v}" for k, v in sidecar.items()), "-o", str(back)]
+    assert main(args) == 0
+    imported = read_run(back)
+    np.testing.assert_array_equal(imported.samples["link"], run.samples["link"])
+    assert "columns not imported: usm_board_t, force_frame" in [e.message for e in imported.events]
+    # mat and nexus: their own vectors and datasets, with their units
+    assert main(["export", str(run.path), "--format", "mat", "-o", str(tmp_path / "m.mat")]) == 0
+    mat = io.loadmat(tmp_path / "m.mat", squeeze_me=True, struct_as_record=False)
+    np.testing.assert_array_equal(mat["usm_board_t"], board)
+    np.testing.assert_array_equal(mat["force_frame"], frames)
+    assert (mat["units"].usm_board_t, mat["units"].force_frame) == ("s", "frames")
+    assert main(["export", str(run.path), "--format", "nexus", "-o", str(tmp_path / "n.nxs")]) == 0
+    with h5py.File(tmp_path / "n.nxs", "r") as f:
+        np.testing.assert_array_equal(f["entry/data/usm_board_t"][()], board)
+        assert f["entry/data/force_frame"].attrs["units"] == "frames"
+    # a simulated run has no clocks of its own: its exports are as before
+    plain = tmp_path / "plain.mat"
+    assert main(["export", str(example_run("step")), "--format", "mat", "-o", str(plain)]) == 0
+    assert "usm_board_t" not in io.loadmat(plain)
