@@ -36,13 +36,14 @@ from .errors import InputError, Interrupted, RecorderFault
 from .protocol import LoadedProtocol, load_protocol, protocol_from_text
 from .rig import Rig
 from .storage import MODE_EXCITATION, MODE_FREE, RunWriter, os_error_reason
-from .storage.layout import MODE_NAMES
+from .storage.layout import MODE_NAMES, STAMP_NAMES
 
 _MODES = ", ".join(f"{value} {name}" for value, name in MODE_NAMES.items())
 
 CANONICAL = ("t", "command", "constraint", "link", "force_x", "force_y", "force_z")
-# read when present (a coactbench export carries it): the run's mode per sample, else the kind's default
-OPTIONAL = ("mode",)
+# read when present (a coactbench export carries them): the run's mode per sample, else the kind's default;
+# the devices' clocks of a serial run (decision 0021), a board time NaN and a frame -1 where a tick had none
+OPTIONAL = ("mode", *STAMP_NAMES)
 READ = CANONICAL + OPTIONAL
 UNITS = {"t": "s", "command": "deg", "constraint": "deg", "link": "deg", "force_x": "N", "force_y": "N", "force_z": "N"}
 MIN_ROWS = 20
@@ -61,6 +62,7 @@ class ImportedData:
     ignored: tuple[str, ...]
     sample_hz: float
     csv_sha256: str
+    stamps: tuple[str, ...]  # the devices' clocks the file has (STAMP_NAMES), recorded as the run's
     # the channels present (READ names) CHUNK_ROWS rows at a time; a CSV is read again for them
     blocks: Callable[[], Iterator[dict[str, np.ndarray]]]
 
@@ -147,7 +149,8 @@ def _checked(
     if mode_wrong is not None:
         k, value = mode_wrong
         raise InputError(f"{at('mode', k)}: {value:g} is not a mode ({_MODES})")
-    return ImportedData(int(t.size), float(t[0]), absent, ignored, 1.0 / step, sha256, blocks)
+    stamps = tuple(name for name in STAMP_NAMES if name in present)
+    return ImportedData(int(t.size), float(t[0]), absent, ignored, 1.0 / step, sha256, stamps, blocks)
 
 
 # the reasons a run file cannot be created that are the place's, not the disk's: the user gave a folder they
@@ -272,8 +275,11 @@ def _parse_column(cells: list[str]) -> np.ndarray | None:
         return None
 
 
-def _column_error(cells: list[str], values: np.ndarray | None) -> tuple[int, str] | None:
+def _column_error(cells: list[str], values: np.ndarray | None, name: str = "") -> tuple[int, str] | None:
     """The first bad cell of a column chunk (its index and what is wrong), as the old per-cell loop said it."""
+    if values is not None and name in STAMP_NAMES:
+        stamp = _stamp_error(name, values)
+        return (stamp[0], f"{cells[stamp[0]].strip()!r} {stamp[1]}") if stamp else None
     if values is None:
         for k, cell in enumerate(cells):
             try:
@@ -281,11 +287,25 @@ def _column_error(cells: list[str], values: np.ndarray | None) -> tuple[int, str
             except ValueError:
                 stripped = cell.strip()
                 return k, "is empty" if not stripped else f"is not a number ({stripped!r})"
-            if not math.isfinite(value):
+            if name in STAMP_NAMES:
+                stamp = _stamp_error(name, np.array([value]))
+                if stamp is not None:
+                    return k, f"{cell.strip()!r} {stamp[1]}"
+            elif not math.isfinite(value):
                 return k, f"{cell.strip()!r} is not a finite number"
         return None
     bad = np.nonzero(~np.isfinite(values))[0]
     return (int(bad[0]), f"{cells[int(bad[0])].strip()!r} is not a finite number") if bad.size else None
+
+
+def _stamp_error(name: str, values: np.ndarray) -> tuple[int, str] | None:
+    """A device clock's first bad value: a board time is a finite number or NaN (no reply that tick), a
+    frame number a whole number from -1 (no frame yet) on."""
+    if name == "force_frame":
+        bad = np.nonzero(~np.isfinite(values) | (values < -1) | (values != np.round(values)))[0]
+        return (int(bad[0]), "is not a frame number (a whole number, -1 for none)") if bad.size else None
+    bad = np.nonzero(np.isinf(values))[0]
+    return (int(bad[0]), "is not a time (a finite number, or nan for none)") if bad.size else None
 
 
 def read_csv(path: Path, kind: str, mapping: dict[str, str], force_axis: str) -> ImportedData:
@@ -319,7 +339,7 @@ def read_csv(path: Path, kind: str, mapping: dict[str, str], force_axis: str) ->
                 continue  # only a column's first bad cell is reported
             cells = [row[j] if j < len(row) else "" for row in data]
             values = _parse_column(cells)
-            wrong = _column_error(cells, values)
+            wrong = _column_error(cells, values, name)
             if wrong is not None:
                 first_error[name] = (n + wrong[0], wrong[1])
                 continue
@@ -443,6 +463,11 @@ def read_mat(path: Path, kind: str, mapping: dict[str, str], force_axis: str) ->
         source = header[seen[name]]
         if values.size != n:
             raise InputError(f"{path}: {source}: has {values.size} samples, but the time has {n}")
+        if name in STAMP_NAMES:
+            stamp = _stamp_error(name, values)
+            if stamp is not None:
+                raise InputError(f"{path}: {source}[{stamp[0] + 1}]: {values[stamp[0]]} {stamp[1]}")
+            continue
         bad = np.nonzero(~np.isfinite(values))[0]
         if bad.size:
             raise InputError(f"{path}: {source}[{int(bad[0]) + 1}]: {values[bad[0]]} is not a finite number")
@@ -549,6 +574,7 @@ def import_csv(
             protocol_yaml=loaded.text,
             rig_yaml=rig.resolved_yaml(),
             chunk_rows=max(1024, min(n, CHUNK_ROWS)),
+            stamps=bool(imported.stamps),
         )
         writer.event(
             0.0,
@@ -580,6 +606,7 @@ def import_csv(
                 block.get("link", zeros),
                 force,
                 mode,
+                stamps={name: block[name] for name in imported.stamps},
             )
         writer.close("complete", "")
     except BaseException as exc:

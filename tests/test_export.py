@@ -289,7 +289,7 @@ def _stamped(example_run, path: Path):
 def test_the_devices_clocks_are_exported_where_the_run_has_them(example_run, tmp_path):
     run = _stamped(example_run, tmp_path / "serial.h5")
     board, frames = run.samples["usm_board_t"], run.samples["force_frame"]
-    # csv: after the mode, each in its exact form; `import` takes the rest back and says what it left
+    # csv: after the mode, each in its exact form; `import` takes them back
     csv = tmp_path / "serial.csv"
     assert main(["export", str(run.path), "--format", "csv", "-o", str(csv)]) == 0
     lines = csv.read_text(encoding="utf-8").splitlines()
@@ -304,13 +304,19 @@ def test_the_devices_clocks_are_exported_where_the_run_has_them(example_run, tmp
     assert main(args) == 0
     imported = read_run(back)
     np.testing.assert_array_equal(imported.samples["link"], run.samples["link"])
-    assert "columns not imported: usm_board_t, force_frame" in [e.message for e in imported.events]
+    np.testing.assert_array_equal(imported.samples["usm_board_t"], board)  # the board's own time base, as it was
+    np.testing.assert_array_equal(imported.samples["force_frame"], frames)
+    assert not [e for e in imported.events if "not imported" in e.message]
     # mat and nexus: their own vectors and datasets, with their units
     assert main(["export", str(run.path), "--format", "mat", "-o", str(tmp_path / "m.mat")]) == 0
     mat = io.loadmat(tmp_path / "m.mat", squeeze_me=True, struct_as_record=False)
     np.testing.assert_array_equal(mat["usm_board_t"], board)
     np.testing.assert_array_equal(mat["force_frame"], frames)
     assert (mat["units"].usm_board_t, mat["units"].force_frame) == ("s", "frames")
+    back_mat = tmp_path / "back-mat.h5"
+    args = ["import", str(tmp_path / "m.mat"), "--kind", "step", *(f"{k}={v}" for k, v in sidecar.items())]
+    assert main([*args, "-o", str(back_mat)]) == 0
+    np.testing.assert_array_equal(read_run(back_mat).samples["force_frame"], frames)
     assert main(["export", str(run.path), "--format", "nexus", "-o", str(tmp_path / "n.nxs")]) == 0
     with h5py.File(tmp_path / "n.nxs", "r") as f:
         np.testing.assert_array_equal(f["entry/data/usm_board_t"][()], board)
@@ -319,3 +325,29 @@ def test_the_devices_clocks_are_exported_where_the_run_has_them(example_run, tmp
     plain = tmp_path / "plain.mat"
     assert main(["export", str(example_run("step")), "--format", "mat", "-o", str(plain)]) == 0
     assert "usm_board_t" not in io.loadmat(plain)
+
+
+@pytest.mark.parametrize(
+    ("column", "cell", "what"),
+    [
+        ("usm_board_t", "inf", "'inf' is not a time (a finite number, or nan for none)"),
+        ("force_frame", "2.5", "'2.5' is not a frame number (a whole number, -1 for none)"),
+        ("force_frame", "-3", "'-3' is not a frame number (a whole number, -1 for none)"),
+    ],
+)
+def test_a_device_clock_that_is_not_one_is_refused_at_its_line(example_run, tmp_path, capsys, column, cell, what):
+    run = _stamped(example_run, tmp_path / "serial.h5")
+    csv = tmp_path / "serial.csv"
+    assert main(["export", str(run.path), "--format", "csv", "-o", str(csv)]) == 0
+    lines = csv.read_text(encoding="utf-8").splitlines()
+    j = lines[0].split(",").index(column)
+    cells = lines[7].split(",")
+    cells[j] = cell
+    lines[7] = ",".join(cells)
+    lines[9] = lines[9].rsplit(",", 2)[0] + ",nan," + lines[9].rsplit(",", 1)[1]  # a tick without a reply is fine
+    csv.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    capsys.readouterr()
+    args = ["import", str(csv), "--kind", "step", f"--protocol={tmp_path / 'serial.protocol.yaml'}"]
+    assert main([*args, f"--rig={tmp_path / 'serial.rig.yaml'}", "-o", str(tmp_path / "back.h5")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {csv}:8: {column}: {what}"
+    assert not (tmp_path / "back.h5").exists()

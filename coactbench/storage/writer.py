@@ -446,10 +446,12 @@ class RunWriter:
         force: np.ndarray,
         mode: np.ndarray,
         tick_late: np.ndarray | None = None,
+        stamps: Mapping[str, np.ndarray] | None = None,
     ) -> None:
         """Append many rows at once (the importer's chunks), written and flushed at once; force is n x 3.
 
-        The stamp channels, on a writer that has them, are recorded as absent (NaN, -1)."""
+        The stamp channels, on a writer that has them, are `stamps`' (by name), or else recorded as
+        absent (NaN, -1)."""
         self.flush()  # rows appended one by one go first, in order
         n = len(t)
         columns = {
@@ -462,8 +464,9 @@ class RunWriter:
             "tick_late": np.zeros(n) if tick_late is None else np.asarray(tick_late, dtype="<f8"),
         }
         if self.stamps:
-            columns["usm_board_t"] = np.full(n, np.nan)
-            columns["force_frame"] = np.full(n, -1, dtype="<i8")
+            given = stamps or {}
+            columns["usm_board_t"] = np.asarray(given.get("usm_board_t", np.full(n, np.nan)), dtype="<f8")
+            columns["force_frame"] = np.asarray(given.get("force_frame", np.full(n, -1)), dtype="<i8")
         if any(len(v) != n for v in columns.values()):
             raise ValueError("append_block: the columns differ in length")
         self._flush_guarded(columns)
