@@ -208,6 +208,37 @@ def _sweep_of(folder: Path) -> tuple[dict | None, str | None]:
     }, None
 
 
+def _calibration_of(folder: Path) -> dict | None:
+    """A calibration campaign's folder as `show` tells it (None for any other): its decision and where its
+    certificate is, or that it is unfinished and how to finish it."""
+    done, planned = folder / "calibration.json", folder / "campaign.json"
+    if not done.is_file():
+        if not planned.is_file():
+            return None
+        return {"finished": False, "resume": f"coactbench calibrate --resume {folder}"}
+    try:
+        doc = json.loads(done.read_text(encoding="utf-8"))
+        if not isinstance(doc, dict) or doc.get("format") != "coactbench.calibration":
+            raise ValueError("not a coactbench calibration")
+        decisions: dict[str, int] = {}
+        for r in doc.get("results") or []:
+            decision = "no limit" if r.get("decision") in (None, "none") else str(r["decision"])  # reported, not judged
+            decisions[decision] = decisions.get(decision, 0) + 1
+        return {
+            "finished": True,
+            "name": (doc.get("campaign") or {}).get("name"),
+            "decision": doc.get("decision"),
+            "results": decisions,
+            "rig_id": (doc.get("rig") or {}).get("rig_id"),
+            "operator": doc.get("operator"),
+            "ended_utc": doc.get("ended_utc"),
+            "certificate": str(folder / "certificate.html"),
+            "calibrated_rig": str(folder / "rig.calibrated.yaml"),
+        }
+    except (OSError, ValueError, AttributeError) as exc:
+        return {"finished": False, "unreadable": f"{done}: cannot read it ({exc})"}
+
+
 # what a writer killed at the wrong moment leaves beside the runs (storage/writer.py): hidden, never a run
 _LEFTOVERS = (
     (".creating", "a run file being made when its writer was killed: it holds no samples of a run"),
@@ -229,16 +260,31 @@ def _leftovers(folder: Path) -> list[tuple[Path, int, str]]:
     return found
 
 
+def _calibration_line(c: dict) -> str:
+    if "unreadable" in c:
+        return f"note: {c['unreadable']}"
+    if not c["finished"]:
+        return f"an unfinished calibration campaign: `{c['resume']}` runs what is left and evaluates it"
+    counts = ", ".join(f"{n} {d}" for d, n in sorted(c["results"].items()))
+    return (
+        f"calibration {c['name']} of {c['rig_id']}: {str(c['decision']).upper()} ({counts}), operator "
+        f"{c['operator'] or '-'}, ended {c['ended_utc']}; certificate {c['certificate']}, "
+        f"calibrated rig file {c['calibrated_rig']}"
+    )
+
+
 def _show_folder(folder: Path, as_json: bool) -> None:
     from ..analyze import folder_listing
 
     rows = folder_listing(folder)
     sweep, unreadable = _sweep_of(folder) if folder.is_dir() else (None, None)
     leftovers = _leftovers(folder) if folder.is_dir() else []
+    calibration = _calibration_of(folder) if folder.is_dir() else None
     if as_json:
         doc = {
             "folder": str(folder),
             **({"sweep": sweep} if sweep else {}),
+            **({"calibration": calibration} if calibration else {}),
             "runs": rows,
             **({"leftovers": [{"file": p.name, "bytes": n, "what": w} for p, n, w in leftovers]} if leftovers else {}),
         }
@@ -256,6 +302,8 @@ def _show_folder(folder: Path, as_json: bool) -> None:
         )
         if (sweep["results"].get("boundary") or {}).get("value"):
             print_sweep_results(console, sweep["results"])
+    if calibration:
+        console.print(_calibration_line(calibration), markup=False, soft_wrap=True)
     table = Table(title=Text(f"{folder}: {len(rows)} run file(s)"), title_justify="left")
     # in a narrow terminal the kind goes first (the file name carries the protocol's name),
     # then the file name gives way (…); never the status or the verdict

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -34,6 +35,31 @@ def shipped(tmp_path_factory):
     code = main(["calibrate", str(REPO / "calibrations" / "paper-usm.yaml"), "--out", str(out), "--operator", "tester"])
     (folder,) = [p for p in out.iterdir() if p.is_dir()]
     return folder, json.loads((folder / "calibration.json").read_text(encoding="utf-8")), code
+
+
+def test_show_of_a_campaigns_folder_gives_its_decision_and_its_files(shipped, tmp_path, capsys):
+    folder, doc, _ = shipped
+    capsys.readouterr()
+    assert main(["show", str(folder)]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    judged = sum(r["decision"] != "none" for r in doc["results"])
+    assert first == (
+        f"calibration paper-usm of {doc['rig']['rig_id']}: PASS ({len(doc['results']) - judged} no limit, "
+        f"{judged} pass), operator tester, ended {doc['ended_utc']}; certificate {folder / 'certificate.html'}, "
+        f"calibrated rig file {folder / 'rig.calibrated.yaml'}"
+    )
+    assert main(["show", str(folder), "--json"]) == 0
+    told = json.loads(capsys.readouterr().out)["calibration"]
+    assert told["finished"] and told["decision"] == "pass" and told["results"]["pass"] == judged
+    # a campaign stopped before its evaluation says how to finish it
+    unfinished = tmp_path / "stopped"
+    unfinished.mkdir()
+    shutil.copy(folder / "campaign.json", unfinished / "campaign.json")
+    assert main(["show", str(unfinished)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == (
+        f"an unfinished calibration campaign: `coactbench calibrate --resume {unfinished}` runs what is left "
+        "and evaluates it"
+    )
 
 
 def _result(doc, protocol_kind: str, name: str) -> dict:
