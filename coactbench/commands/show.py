@@ -3,7 +3,8 @@
 A run file: metadata, status, channels, events, timing and size. A folder (default ./runs):
 every run file in it with its kind, status, start, duration and analysis (current, with its
 verdict, stale, or none), so a technician sees at a glance what is left to analyse or redo; a
-sweep's folder first says how the sweep ended and shows its results as `run` ended with them.
+sweep's folder first says how the sweep ended and shows its results as `run` ended with them, a
+calibration's its decision and files (or how to finish it), and what killed writers left is named.
 """
 
 from __future__ import annotations
