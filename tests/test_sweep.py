@@ -201,6 +201,10 @@ def test_show_of_a_sweep_folder_says_how_it_ended_and_its_results(pool_sweep, tm
     assert doc["sweep"]["points_complete"] == len(result.points) and doc["sweep"]["status"] == "complete"
     assert "boundary" in doc["sweep"]["results"] and "points" not in doc["sweep"]["results"]  # the runs are listed
     assert len(doc["runs"]) == len(result.points)
+    # the folder it is in (runs/, as `run` makes it) names it beside its own runs
+    assert main(["show", str(result.folder.parent)]) == 0
+    n = len(result.points)
+    assert f"{result.folder}/: a sweep, complete, {n} of {n} points complete" in capsys.readouterr().out.splitlines()
     # a summary it cannot read is said, and the folder's runs are still listed
     copy = tmp_path / "zw"
     shutil.copytree(result.folder, copy)

@@ -274,6 +274,46 @@ def _calibration_line(c: dict) -> str:
     )
 
 
+def _subfolders(folder: Path) -> list[dict]:
+    """The sweeps and calibration campaigns in a folder's own sub-folders (as `run` and `calibrate` make
+    them in runs/), one short account each: a listing of runs/ would not show them otherwise."""
+    from ..sweep import SUMMARY
+
+    found: list[dict] = []
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        if (sub / SUMMARY).is_file():
+            sweep, unreadable = _sweep_of(sub)
+            if sweep:
+                found.append(
+                    {
+                        "folder": str(sub),
+                        "what": "sweep",
+                        "status": sweep["status"],
+                        "points": sweep["points"],
+                        "points_complete": sweep["points_complete"],
+                    }
+                )
+            else:
+                found.append({"folder": str(sub), "what": "sweep", "status": "unreadable", "reason": unreadable})
+        else:
+            calibration = _calibration_of(sub)
+            if calibration:
+                found.append({"folder": str(sub), "what": "calibration", **calibration})
+    return found
+
+
+def _subfolder_line(f: dict) -> str:
+    if f["what"] == "sweep":
+        if f["status"] == "unreadable":
+            return f"{f['folder']}/: a sweep whose summary cannot be read ({f['reason']})"
+        return f"{f['folder']}/: a sweep, {f['status']}, {f['points_complete']} of {f['points']} points complete"
+    if not f["finished"]:
+        return f"{f['folder']}/: a calibration, " + (
+            "unreadable" if "unreadable" in f else f"unfinished (`{f['resume']}` finishes it)"
+        )
+    return f"{f['folder']}/: a calibration, {str(f['decision']).upper()}"
+
+
 def _show_folder(folder: Path, as_json: bool) -> None:
     from ..analyze import folder_listing
 
@@ -281,12 +321,14 @@ def _show_folder(folder: Path, as_json: bool) -> None:
     sweep, unreadable = _sweep_of(folder) if folder.is_dir() else (None, None)
     leftovers = _leftovers(folder) if folder.is_dir() else []
     calibration = _calibration_of(folder) if folder.is_dir() else None
+    subfolders = _subfolders(folder) if folder.is_dir() else []
     if as_json:
         doc = {
             "folder": str(folder),
             **({"sweep": sweep} if sweep else {}),
             **({"calibration": calibration} if calibration else {}),
             "runs": rows,
+            **({"folders": subfolders} if subfolders else {}),
             **({"leftovers": [{"file": p.name, "bytes": n, "what": w} for p, n, w in leftovers]} if leftovers else {}),
         }
         print(json.dumps(doc, indent=2, default=str))
@@ -333,6 +375,8 @@ def _show_folder(folder: Path, as_json: bool) -> None:
             cells.insert(1, Text(r.get("kind", "")))
         table.add_row(*cells)
     console.print(table)
+    for sub in subfolders:
+        console.print(_subfolder_line(sub), markup=False, soft_wrap=True)
     for path, size, what in leftovers:
         console.print(f"note: {path} ({size / 1e6:.2g} MB): {what}; it may be deleted", markup=False, soft_wrap=True)
     waiting = sum(r.get("analysis") in ("stale", "not analysed") for r in rows)

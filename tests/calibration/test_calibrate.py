@@ -51,6 +51,8 @@ def test_show_of_a_campaigns_folder_gives_its_decision_and_its_files(shipped, tm
     assert main(["show", str(folder), "--json"]) == 0
     told = json.loads(capsys.readouterr().out)["calibration"]
     assert told["finished"] and told["decision"] == "pass" and told["results"]["pass"] == judged
+    assert main(["show", str(folder.parent)]) == 0  # the folder it is in (runs/) names it
+    assert f"{folder}/: a calibration, PASS" in capsys.readouterr().out.splitlines()
     # a campaign stopped before its evaluation says how to finish it
     unfinished = tmp_path / "stopped"
     unfinished.mkdir()
