@@ -60,14 +60,14 @@ def start_fork_server_single_threaded() -> None:
     try:
         forkserver.ensure_running()
     finally:
-        if deaf:
-            signal.signal(signal.SIGINT, handler if handler is not None else signal.default_int_handler)
-            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+        if deaf:  # last: a Ctrl-C held meanwhile is raised as the mask is restored
+            signal.signal(signal.SIGINT, handler if handler is not None else signal.default_int_handler)
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def warm_up(preload: Sequence[str] = ()) -> None:

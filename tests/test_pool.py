@@ -105,12 +105,13 @@ def test_a_ctrl_c_while_the_server_starts_reaches_this_process_after():
         "import os, signal\n"
         "from multiprocessing import forkserver\n"
         "from coactbench import pool\n"
+        "before = os.environ.get('OPENBLAS_NUM_THREADS')\n"
         "forkserver.ensure_running = lambda: os.kill(os.getpid(), signal.SIGINT)  # pressed during the start\n"
         "try:\n"
         "    pool.start_fork_server_single_threaded()\n"
         "    print('lost')\n"
         "except KeyboardInterrupt:\n"
         "    print('interrupted')\n"
-        "print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)\n"
+        "print(signal.getsignal(signal.SIGINT) is signal.default_int_handler, os.environ.get('OPENBLAS_NUM_THREADS') == before)\n"
     )
-    assert seen == ["interrupted", "True"]
+    assert seen == ["interrupted", "True", "True"]  # and the environment as it was
