@@ -1,4 +1,5 @@
-"""coactbench.pool: which protocols start a sweep's fork server early, and how `run`'s command line is read for it."""
+"""coactbench.pool: which protocols start a sweep's fork server early, how `run`'s command line is read for it, and
+the server deaf to Ctrl-C (a press during its start held for the caller)."""
 
 from __future__ import annotations
 
