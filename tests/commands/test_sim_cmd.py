@@ -6,6 +6,8 @@ it does (a file, a vanished port) with deadlines far beyond a busy machine's sta
 
 from __future__ import annotations
 
+import os
+import select
 import signal
 import subprocess
 import sys
@@ -50,6 +52,9 @@ def test_serve_writes_a_rig_file_on_its_ptys_and_stops_cleanly_on_ctrl_c(tmp_pat
         assert usm_port.startswith("/dev/pts/") and force_port.startswith("/dev/pts/")
         assert Path(usm_port).exists() and Path(force_port).exists()
         assert rig.connection.usm.baud == 921600
+        # a handle on the emulator's USM pty, to see it hang up: after the emulator the path may name another
+        # test's new pty already (the kernel reuses the numbers), so the path alone says nothing
+        ours = os.open(usm_port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         time.sleep(0.2)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=10)
@@ -68,7 +73,18 @@ def test_serve_writes_a_rig_file_on_its_ptys_and_stops_cleanly_on_ctrl_c(tmp_pat
         "Ctrl-C to stop" in lines
     )
     assert lines[-1].startswith("stopped; the board received: ")
-    assert not Path(usm_port).exists()  # the ptys are gone with the emulator
+    try:
+        assert _hung_up(ours)  # the ptys are gone with the emulator
+    finally:
+        os.close(ours)
+
+
+def _hung_up(fd: int) -> bool:
+    """Whether the other side of a pty we hold has closed (POLLHUP; a read cannot tell, as a raw-mode tty reads
+    empty while silent). Its path says nothing: the kernel may give the number to another test's pty."""
+    watch = select.poll()
+    watch.register(fd, select.POLLIN)
+    return any(events & (select.POLLHUP | select.POLLERR) for _, events in watch.poll(0))
 
 
 def test_serve_prints_the_boards_events_and_stops_on_sigterm(tmp_path):
@@ -77,13 +93,15 @@ def test_serve_prints_the_boards_events_and_stops_on_sigterm(tmp_path):
     try:
         wait_for_file(rig_path, proc)
         usm_port = load_rig(rig_path).config.connection.usm.port
+        ours = os.open(usm_port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)  # to see it hang up (see above)
         with serial.Serial(usm_port, 921600, timeout=10) as port:  # the host's first words start the clock
             port.write(encode_line("ID?"))
             assert decode_line(port.read_until(b"\n")).startswith("ID coact-usm-emu ")
         deadline = time.monotonic() + 20
-        while Path(usm_port).exists():  # 0.2 s later, or later on a busy machine
+        while not _hung_up(ours):  # 0.2 s later, or later on a busy machine
             assert time.monotonic() < deadline, "the USM port never vanished"
             time.sleep(0.02)
+        os.close(ours)
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=10)
     finally:
