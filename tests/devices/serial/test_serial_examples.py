@@ -37,8 +37,9 @@ from .test_serial_e2e import REPO, run_serial, run_sim, serve
 ON_SCHEDULE_S = 0.025  # five 200 Hz sample periods
 # tighter where one stall moves the headline: free space's is a maximum (a stall that lets the link reach the
 # constraint, which then stops following, is a force spike no other tick has: a 24.5 ms stall under load gave
-# 0.426 N against the direct 0.376 N), and the MLS delay is compared to 0.3 ms (one 9.1 ms stall gave +0.51 ms)
-ON_SCHEDULE_TIGHT_S = {"free": 0.010, "mls": 0.005}
+# 0.426 N against the direct 0.376 N), the MLS delay is compared to 0.3 ms (one 9.1 ms stall gave +0.51 ms),
+# and the shortened sweep fits its slope to four amplitudes (one 13.1 ms stall in CI gave 0.0380 against 0.0473)
+ON_SCHEDULE_TIGHT_S = {"free": 0.010, "mls": 0.005, "sweep": 0.010}
 LATE_TICKS_FRACTION = 0.01  # of the ticks, later than one sample period
 TRIES = 3
 
