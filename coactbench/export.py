@@ -3,7 +3,7 @@
 - **csv**: the importer's canonical columns `t, command, constraint, link, force_x, force_y,
   force_z` and `mode` (which the importer reads when present), every number written with 17 significant digits (a float64 survives the text
   exactly), then the devices' clocks where the run has them (`usm_board_t`, `force_frame`: a serial
-  run's, decision 0021; the importer records them as columns not imported), and beside it
+  run's, decision 0021; the importer reads them back), and beside it
   `<stem>.protocol.yaml` and `<stem>.rig.yaml` (the run's protocol and rig), so
   `coactbench import FILE.csv --kind K --protocol … --rig …` gives the same analysis;
 - **mat**: MATLAB v5 (`scipy.io.savemat`): one vector per channel named as the CSV's columns

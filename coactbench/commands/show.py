@@ -212,32 +212,32 @@ def _sweep_of(folder: Path) -> tuple[dict | None, str | None]:
 def _calibration_of(folder: Path) -> dict | None:
     """A calibration campaign's folder as `show` tells it (None for any other): its decision and where its
     certificate is, or that it is unfinished and how to finish it."""
-    done, planned = folder / "calibration.json", folder / "campaign.json"
-    if not done.is_file():
-        if not planned.is_file():
+    from ..catalog.records import CALIBRATION_FILE, read_calibration
+
+    # calibration.run.STATE_FILE, named here: importing that module would cost every `show` 0.2 s
+    if not (folder / CALIBRATION_FILE).is_file():
+        if not (folder / "campaign.json").is_file():
             return None
         return {"finished": False, "resume": f"coactbench calibrate --resume {folder}"}
     try:
-        doc = json.loads(done.read_text(encoding="utf-8"))
-        if not isinstance(doc, dict) or doc.get("format") != "coactbench.calibration":
-            raise ValueError("not a coactbench calibration")
-        decisions: dict[str, int] = {}
-        for r in doc.get("results") or []:
-            decision = "no limit" if r.get("decision") in (None, "none") else str(r["decision"])  # reported, not judged
-            decisions[decision] = decisions.get(decision, 0) + 1
-        return {
-            "finished": True,
-            "name": (doc.get("campaign") or {}).get("name"),
-            "decision": doc.get("decision"),
-            "results": decisions,
-            "rig_id": (doc.get("rig") or {}).get("rig_id"),
-            "operator": doc.get("operator"),
-            "ended_utc": doc.get("ended_utc"),
-            "certificate": str(folder / "certificate.html"),
-            "calibrated_rig": str(folder / "rig.calibrated.yaml"),
-        }
-    except (OSError, ValueError, AttributeError) as exc:
-        return {"finished": False, "unreadable": f"{done}: cannot read it ({exc})"}
+        doc = read_calibration(folder)
+    except InputError as exc:
+        return {"finished": False, "unreadable": str(exc)}
+    decisions: dict[str, int] = {}
+    for r in doc.get("results") or []:
+        decision = "no limit" if r.get("decision") in (None, "none") else str(r["decision"])  # reported, not judged
+        decisions[decision] = decisions.get(decision, 0) + 1
+    return {
+        "finished": True,
+        "name": (doc.get("campaign") or {}).get("name"),
+        "decision": doc.get("decision"),
+        "results": decisions,
+        "rig_id": (doc.get("rig") or {}).get("rig_id"),
+        "operator": doc.get("operator"),
+        "ended_utc": doc.get("ended_utc"),
+        "certificate": str(folder / "certificate.html"),
+        "calibrated_rig": str(folder / "rig.calibrated.yaml"),
+    }
 
 
 # what a writer killed at the wrong moment leaves beside the runs (storage/writer.py): hidden, never a run
@@ -317,11 +317,11 @@ def _subfolder_line(f: dict) -> str:
 def _show_folder(folder: Path, as_json: bool) -> None:
     from ..analyze import folder_listing
 
-    rows = folder_listing(folder)
-    sweep, unreadable = _sweep_of(folder) if folder.is_dir() else (None, None)
-    leftovers = _leftovers(folder) if folder.is_dir() else []
-    calibration = _calibration_of(folder) if folder.is_dir() else None
-    subfolders = _subfolders(folder) if folder.is_dir() else []
+    rows = folder_listing(folder)  # a folder that is not one (the default runs/, missing) is refused here
+    sweep, unreadable = _sweep_of(folder)
+    leftovers = _leftovers(folder)
+    calibration = _calibration_of(folder)
+    subfolders = _subfolders(folder)
     if as_json:
         doc = {
             "folder": str(folder),
