@@ -91,6 +91,7 @@ class DeviceClockRecord:
     grid_shift_s: float  # the grid's shift from the envelope: the median lag of the commands' readings
     lag_p50_s: float  # how long after its tick (on the envelope) a reading was taken: median
     lag_p99_s: float  # and 99th percentile
+    lag_max_s: float  # and at most: the longest the record went without a reading, beyond its tick
     repeated: int  # readings the device timed at the same instant as the one before
 
 
@@ -169,6 +170,7 @@ def on_device_clock(device_t_s: np.ndarray, u: np.ndarray, y: np.ndarray, sample
         grid_shift_s=shift,
         lag_p50_s=float(np.percentile(lag, 50)),
         lag_p99_s=float(np.percentile(lag, 99)),
+        lag_max_s=float(lag.max()),
         repeated=int(n - np.count_nonzero(keep)),
     )
 

@@ -237,7 +237,8 @@ class Mls(Kind):
                 u, y = timed.u, timed.y
                 clock_notes.append(
                     f"timed by the USM board's clock (rate {timed.rate:.7f} of the run's): its readings came "
-                    f"{timed.lag_p50_s * 1e3:.2f} ms (median) and {timed.lag_p99_s * 1e3:.2f} ms (p99) after "
+                    f"{timed.lag_p50_s * 1e3:.2f} ms (median), {timed.lag_p99_s * 1e3:.2f} ms (p99) and "
+                    f"{timed.lag_max_s * 1e3:.2f} ms (at most) after "
                     f"their ticks; the command and the output are resampled onto the board's times"
                     + (f" ({timed.repeated} readings repeated a board cycle)" if timed.repeated else "")
                 )

@@ -13,9 +13,11 @@ host neither loses its motor nor aborts for a loop overrun.
 A stalled host still starts its ticks late, and the emulator's physics does not wait for it,
 so such a run is a different experiment: measured under load, runs with ticks 100-500 ms late
 gave a clearance slope 13 % off and a back-driving force 14 times the direct sim's. The run
-records each tick's lateness (`tick_late`), so the comparison is made only on a run that kept
-its schedule (no tick more than ON_SCHEDULE_S late, ON_SCHEDULE_TIGHT_S where one stall moves the
-headline, and at most LATE_TICKS_FRACTION of them
+records each tick's lateness (`tick_late`) and the board its reading's time (`usm_board_t`), so the
+comparison is made only on a run that kept its schedule (no tick started, and no reading taken, more
+than ON_SCHEDULE_S after its tick, ON_SCHEDULE_TIGHT_S where one stall moves the headline: a board
+stalled for 9 ms, with the host's ticks at most 1.3 ms late, gave an MLS delay 0.18 ms long; and at
+most LATE_TICKS_FRACTION of the ticks
 later than a sample period: an MLS record with 2 % of its ticks that late gave a natural
 frequency 12 % off); a late run is tried again, and if no try
 keeps the schedule the comparison is skipped, naming the lateness: the machine was too slow
@@ -29,6 +31,7 @@ import re
 import numpy as np
 import pytest
 
+from coactbench.analysis.sysid import on_device_clock
 from coactbench.analyze import analyze_run
 from coactbench.storage import read_run
 
@@ -59,6 +62,17 @@ COMPARED = {
 }
 
 
+def _reading_lag_max_ms(run) -> float:
+    """How long after its tick the board read the encoders at most (ms), on the board's own clock
+    (usm_board_t): a tick the host started late, and a board that served it late (the emulator's
+    thread stalled: 5-30 ms measured with two CPU hogs, where the host's ticks were at most 1-6 ms
+    late), both leave the record without a reading where the direct sim has one."""
+    s = run.samples
+    return (
+        on_device_clock(s["usm_board_t"], s["command"], s["constraint"], 1.0 / run.attrs["sample_hz"]).lag_max_s * 1e3
+    )
+
+
 @pytest.mark.realtime
 @pytest.mark.parametrize("name", list(COMPARED))
 def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_path):
@@ -78,13 +92,18 @@ def test_example_over_serial_matches_the_direct_sim(name, make_emulator, tmp_pat
         assert emu.saw_disable and emu.watchdog_trips == 0
         ms = serial.samples["tick_late"] * 1000
         period_ms = 1000 / serial.attrs["sample_hz"]
-        late.append(f"max {ms.max():.0f} ms, {np.mean(ms > period_ms) * 100:.1f} % of ticks over {period_ms:g} ms")
+        read_ms = _reading_lag_max_ms(serial)
+        late.append(
+            f"max {ms.max():.0f} ms, {np.mean(ms > period_ms) * 100:.1f} % of ticks over {period_ms:g} ms, "
+            f"readings up to {read_ms:.0f} ms after their ticks"
+        )
         print(
             f"{name} try {attempt + 1}: tick lateness p50 {np.percentile(ms, 50):.2f} / p99 {np.percentile(ms, 99):.2f} / "
-            f"max {ms.max():.1f} ms, {np.mean(ms > 1) * 100:.2f} % over 1 ms, {np.mean(ms > 5) * 100:.2f} % over 5 ms"
+            f"max {ms.max():.1f} ms, {np.mean(ms > 1) * 100:.2f} % over 1 ms, {np.mean(ms > 5) * 100:.2f} % over 5 ms; "
+            f"the board read up to {read_ms:.1f} ms after a tick"
         )
-        on_schedule_s = ON_SCHEDULE_TIGHT_S.get(name, ON_SCHEDULE_S)
-        if ms.max() <= on_schedule_s * 1000 and np.mean(ms > period_ms) <= LATE_TICKS_FRACTION:
+        on_schedule_ms = ON_SCHEDULE_TIGHT_S.get(name, ON_SCHEDULE_S) * 1000
+        if max(ms.max(), read_ms) <= on_schedule_ms and np.mean(ms > period_ms) <= LATE_TICKS_FRACTION:
             break
         emu.stop()
     else:
