@@ -199,11 +199,12 @@ def _calibrate(*args: str, cwd: Path) -> subprocess.Popen:
 
 def test_a_campaign_interrupted_in_its_third_run_resumes_to_the_same_calibration(tmp_path):
     free = tmp_path / "free-long.yaml"
-    # long enough in simulated time that Ctrl-C lands while it runs (4 s at 50x real time, 1 s at 200x)
+    # long enough in simulated time that the Ctrl-C, 0.1 s after its file appears, lands while it runs
+    # (1 s at 60x real time, 0.3 s at 200x)
     free.write_text(
         (REPO / "protocols" / "free.yaml")
         .read_text(encoding="utf-8")
-        .replace("duration_s: 30", "duration_s: 200")
+        .replace("duration_s: 30", "duration_s: 60")
         .replace("name: free-motion", "name: free-long")
     )
     campaign = tmp_path / "c.yaml"
@@ -219,7 +220,7 @@ def test_a_campaign_interrupted_in_its_third_run_resumes_to_the_same_calibration
         third = found[0] if found else None
         time.sleep(0.05)
     assert third is not None, "the third run never started"
-    time.sleep(0.5)
+    time.sleep(0.1)
     cut.send_signal(signal.SIGINT)
     assert cut.wait(timeout=120) == 130
     err = cut.stderr.read()
