@@ -10,10 +10,6 @@ from coactbench.rig import load_rig
 
 from .helpers import TEST_WATCHDOG_MS
 
-# the emulated board has a processor of its own: where the system permits it, its serving thread runs
-# under SCHED_FIFO, so that the suite's other workers never stall it
-EMULATOR_RT_PRIORITY = 10
-
 
 @pytest.fixture
 def paper_config():
@@ -40,9 +36,7 @@ def make_emulator():
     def make(rig_config, protocol=None, watchdog_ms: float = TEST_WATCHDOG_MS, **faults) -> Emulator:
         seed = rig_config.sim.seed  # the emulator's physics seed; the hand's too, as on the simulated rig
         hand_script = None if protocol is None else (lambda: make_hand(protocol, rig_config, seed))
-        emu = Emulator(
-            rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms, rt_priority=EMULATOR_RT_PRIORITY
-        ).start()
+        emu = Emulator(rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms).start()
         made.append(emu)
         emu.self_test()
         emu.arm_faults()

@@ -44,10 +44,11 @@ ON_SCHEDULE_TIGHT_S = {"free": 0.010, "mls": 0.005, "sweep": 0.010}
 LATE_TICKS_FRACTION = 0.01  # of the ticks, later than one sample period
 TRIES = 3
 # A run on schedule whose results differ is run once more, and the second must agree. Over the ptys
-# each run is its own experiment: one suite run in about twenty-five gave an MLS delay 0.42 ms long
-# (and a natural frequency and damping 3-4 % off) with no tick more than 3.8 ms late, where 12 runs
-# beside two CPU hogs, their ticks up to 7.8 ms late and the board's readings up to 10 ms, stayed
-# within 0.12 ms; what sets such a run apart is not found. An error of the serial path shows in both.
+# each run is its own experiment: in one full suite run of six (2026-12-17) the MLS delay came out
+# 0.42 ms long, its natural frequency and damping 3-4 % off, with no tick more than 3.8 ms late, where
+# 26 runs beside two CPU hogs (ticks up to 7.8 ms late, the board's readings up to 10 ms after their
+# ticks) stayed within -0.14 to +0.18 ms. What sets such a run apart is not found; an error of the
+# serial path shows in both runs.
 AGAIN_ON_A_DIFFERENCE = 1
 
 # per example: what is shortened (text of the protocol -> its replacement)
@@ -80,7 +81,7 @@ def _differences(name: str, analysed, direct) -> list[str]:
         # late: at the nominal tick times the response looked earlier (6.2-6.9 ms against 7.0 ms
         # direct). The analysis places readings and setpoints at the board's time (usm_board_t,
         # decision 0021): measured within 0.005 ms of the direct sim at 200 Hz (idle, and with a core
-        # kept busy), 0.041 ms at 1 kHz on a busy machine, -0.12 to +0.04 ms in 12 runs beside two CPU
+        # kept busy), 0.041 ms at 1 kHz on a busy machine, -0.14 to +0.18 ms in 26 runs beside two CPU
         # hogs; 0.3 ms leaves a shared machine its margin.
         delay_ms, direct_ms = got["delay_s"].value * 1e3, want["delay_s"].value * 1e3
         print(f"mls delay_s: serial {delay_ms:.4f} ms, direct {direct_ms:.4f} ms")
