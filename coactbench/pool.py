@@ -93,6 +93,11 @@ POINT_PRELOAD = (
     "coactbench.runner",
     "coactbench.storage",
 )
+# what a worker drawing a report's run section imports (report.build._section), and from how many runs on `report`
+# draws them on a process per core without --jobs: a section takes 0.3-0.8 s, and the fork server first imports
+# matplotlib and scipy (about 2 s, beside the command's own imports)
+SECTION_PRELOAD = ("coactbench.report.build", "coactbench.kinds", "matplotlib.backends.backend_svg", "scipy.signal")
+SECTIONS_POOL_FROM = 8
 # the kinds whose protocols expand into points (Kind.points), named here so that `coactbench run` can start a
 # sweep's fork server before it imports anything of its own (tests/test_pool.py holds this to the registry)
 SWEEP_KINDS = ("z_width",)

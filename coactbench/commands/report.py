@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 
 from ..errors import InputError, LimitFailed
-from ._render import folder_or_files
+from ._render import folder_or_files, jobs_option
 
 console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -34,11 +34,24 @@ def report(
     allow_modified: bool = typer.Option(
         False, "--allow-modified", help="Report runs whose samples no longer match their recorded SHA-256."
     ),
+    jobs: int | None = jobs_option(
+        "Draw the runs' sections on N processes at a time (default: one per core from 8 runs on, else 1). "
+        "The page is the same whatever N."
+    ),
 ) -> None:
     """Write one HTML report (figures inline, no network needed) of analysed runs; exit 3 if a limit failed."""
-    from ..report import analyzed_runs_in, write_report  # matplotlib is slow to import: only when needed
+    from .. import pool
 
     named, folder = folder_or_files(run_files)
+    # how many runs the page will have, guessed from the names or the folder's run files (those without a current
+    # analysis are left out later): from SECTIONS_POOL_FROM on, or with --jobs N, the workers' fork server starts
+    # now and imports what they need while this process imports its own (matplotlib, scipy) and checks the runs
+    guess = len(named) if named else (len(list(folder.glob("*.h5"))) if folder.is_dir() else 0)
+    n_jobs = jobs if jobs is not None else (pool.default_jobs() if guess >= pool.SECTIONS_POOL_FROM else 1)
+    if n_jobs > 1 and guess > 1:
+        pool.warm_up(pool.SECTION_PRELOAD)
+    from ..report import analyzed_runs_in, write_report  # matplotlib is slow to import: only when needed
+
     if named:
         paths = list(named)
         out = output or Path("report.html")
@@ -50,7 +63,7 @@ def report(
         for path in skipped:
             err.print(f"note: {path} left out: it has no current analysis (run `coactbench analyze`)", markup=False)
         out = output or folder / "report.html"
-    written = write_report(paths, out, allow_modified=allow_modified)
+    written = write_report(paths, out, allow_modified=allow_modified, jobs=n_jobs)
     console.print(
         f"wrote {written.path} ({written.runs} run{'s' if written.runs != 1 else ''}, "
         f"{written.size_bytes / 1e6:.2f} MB)",

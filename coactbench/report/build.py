@@ -468,6 +468,18 @@ def run_context(index: int, item: ReportRun) -> dict[str, Any]:
     }
 
 
+# a section's cost against the others' (1): the identification kinds simulate their model and draw four figures
+# (0.8 s against 0.3 s measured), so that the pool starts them first and this process draws the cheap ones
+SECTION_COST = {"mls": 2.5, "multisine": 2.5}
+
+
+def _section(job: tuple[int, str, dict[str, Any], str]) -> dict[str, Any]:
+    """run_context in a worker: the run (already checked by the caller, its integrity line given) read again here."""
+    index, path, analysis, integrity = job
+    run = read_run(Path(path), with_truth=False, channels=())
+    return run_context(index, ReportRun(Path(path), run, analysis, integrity))
+
+
 def provenance(item: ReportRun, kind: str, rig: dict[str, Any], protocol: dict[str, Any]) -> list[tuple[str, str]]:
     """Where a run and its analysis came from, as (what, text) rows."""
     run, doc, a = item.run, item.analysis, item.run.attrs
@@ -527,10 +539,18 @@ def _environment() -> Environment:
     )
 
 
-def render_report(runs: list[ReportRun], *, created_utc: str | None = None) -> str:
-    """The HTML page for these runs, in the order given."""
+def render_report(runs: list[ReportRun], *, created_utc: str | None = None, jobs: int = 1) -> str:
+    """The HTML page for these runs, in the order given; each run's section (its figures, most of the
+    work) drawn on up to `jobs` processes, the page the same whatever their number."""
     created = created_utc or datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    contexts = [run_context(i, item) for i, item in enumerate(runs)]
+    if jobs > 1 and len(runs) > 1:
+        from ..pool import SECTION_PRELOAD, map_in_order
+
+        sections = [(i, str(r.path), r.analysis, r.integrity) for i, r in enumerate(runs)]
+        costs = [SECTION_COST.get(str(r.analysis.get("kind")), 1.0) for r in runs]
+        contexts = list(map_in_order(_section, sections, jobs=jobs, preload=SECTION_PRELOAD, costs=costs))
+    else:
+        contexts = [run_context(i, item) for i, item in enumerate(runs)]
     template = _environment().get_template("report.html")
     return template.render(
         runs=contexts,
@@ -544,9 +564,17 @@ def render_report(runs: list[ReportRun], *, created_utc: str | None = None) -> s
 
 
 def write_report(
-    run_paths: list[Path], out_path: Path, *, created_utc: str | None = None, allow_modified: bool = False
+    run_paths: list[Path],
+    out_path: Path,
+    *,
+    created_utc: str | None = None,
+    allow_modified: bool = False,
+    jobs: int | None = 1,
 ) -> ReportWritten:
-    """Load every run (all checked before anything is written), render, write out_path atomically."""
+    """Load every run (all checked before anything is written), render, write out_path atomically.
+
+    jobs: the processes that draw the runs' sections (render_report); None: one per core from
+    pool.SECTIONS_POOL_FROM runs on, else one."""
     start = time.perf_counter()
     out_path = Path(out_path)
     if out_path.is_dir():
@@ -558,7 +586,11 @@ def write_report(
         if Path(p).resolve() not in [u.resolve() for u in unique]:
             unique.append(Path(p))
     runs = [load_report_run(p, allow_modified) for p in unique]
-    html = render_report(runs, created_utc=created_utc)
+    if jobs is None:
+        from .. import pool
+
+        jobs = pool.default_jobs() if len(runs) >= pool.SECTIONS_POOL_FROM else 1
+    html = render_report(runs, created_utc=created_utc, jobs=jobs)
     try:
         write_text_atomic(out_path, html)  # a temporary file beside it, renamed over it: all or nothing
     except OSError as exc:

@@ -9,6 +9,7 @@ import sys
 from html.parser import HTMLParser
 from pathlib import Path
 
+from coactbench.cli import main
 from coactbench.kinds import paper_values
 from coactbench.report import load_report_run, render_report
 from coactbench.storage import Event, read_run
@@ -203,3 +204,36 @@ def test_module_data_ships_the_template():
     import coactbench.report as report
 
     assert (Path(report.__file__).parent / "templates" / "report.html").exists()
+
+
+def test_sections_drawn_on_two_processes_give_the_same_page(analyzed_runs, five_run_report, tmp_path):
+    # `report --jobs 2`: each run's section (its figures) drawn on a worker process, the page the one process's
+    out = tmp_path / "two.html"
+    code = main(["report", *(str(analyzed_runs[n]) for n in ORDER), "-o", str(out), "--jobs", "2"])
+    assert code == five_run_report["code"]
+    one, two = (CREATED.sub("<time></time>", page) for page in (five_run_report["html"], out.read_text("utf-8")))
+    assert two == one
+
+
+def test_a_report_of_fewer_runs_than_pool_from_runs_is_drawn_here_by_default(analyzed_runs, tmp_path, monkeypatch):
+    """Without jobs, a report starts a pool only from pool.SECTIONS_POOL_FROM runs on (its start costs more than a few
+    sections); with more runs it spreads them over a process per core."""
+    from coactbench import pool
+    from coactbench.report import build
+
+    asked: list[int] = []
+
+    def in_order_here(fn, items, *, jobs, **_):
+        asked.append(jobs)
+        return map(fn, items)  # the same sections, here: what is checked is the number of processes asked for
+
+    monkeypatch.setattr(pool, "map_in_order", in_order_here)
+    monkeypatch.setattr(pool, "default_jobs", lambda: 2)
+    paths = [analyzed_runs[n] for n in ORDER]
+    build.write_report(paths, tmp_path / "few.html", jobs=None)
+    assert asked == []
+    monkeypatch.setattr(pool, "SECTIONS_POOL_FROM", len(paths))
+    build.write_report(paths, tmp_path / "many.html", jobs=None)
+    assert asked == [2]
+    one, many = (CREATED.sub("", (tmp_path / f).read_text("utf-8")) for f in ("few.html", "many.html"))
+    assert many == one
