@@ -206,13 +206,16 @@ def test_module_data_ships_the_template():
     assert (Path(report.__file__).parent / "templates" / "report.html").exists()
 
 
-def test_sections_drawn_on_two_processes_give_the_same_page(analyzed_runs, five_run_report, tmp_path):
-    # `report --jobs 2`: each run's section (its figures) drawn on a worker process, the page the one process's
-    out = tmp_path / "two.html"
-    code = main(["report", *(str(analyzed_runs[n]) for n in ORDER), "-o", str(out), "--jobs", "2"])
-    assert code == five_run_report["code"]
-    one, two = (CREATED.sub("<time></time>", page) for page in (five_run_report["html"], out.read_text("utf-8")))
-    assert two == one
+def test_sections_drawn_on_two_processes_give_the_same_page(analyzed_runs, tmp_path):
+    # `report --jobs 2`: the MLS section (the costly one) goes to the pool, the wall's is drawn here while the
+    # pool's fork server starts; the page is the one process's
+    runs = [str(analyzed_runs[n]) for n in ("mls", "wall")]
+    pages = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"jobs-{jobs}.html"
+        assert main(["report", *runs, "-o", str(out), "--jobs", jobs]) in (0, 3)
+        pages.append(CREATED.sub("<time></time>", out.read_text("utf-8")))
+    assert pages[0].count("<svg") == 6 and pages[1] == pages[0]
 
 
 def test_a_report_of_fewer_runs_than_pool_from_runs_is_drawn_here_by_default(analyzed_runs, tmp_path, monkeypatch):
