@@ -98,6 +98,16 @@ POINT_PRELOAD = (
 # matplotlib and scipy (about 2 s, beside the command's own imports)
 SECTION_PRELOAD = ("coactbench.report.build", "coactbench.kinds", "matplotlib.backends.backend_svg", "scipy.signal")
 SECTIONS_POOL_FROM = 8
+
+
+def section_jobs(jobs: int | None, n_runs: int) -> int:
+    """The processes a report of n_runs runs draws its sections on: `jobs` as asked, else (None) one per core
+    from SECTIONS_POOL_FROM runs on and one below."""
+    if jobs is not None:
+        return jobs
+    return default_jobs() if n_runs >= SECTIONS_POOL_FROM else 1
+
+
 # the kinds whose protocols expand into points (Kind.points), named here so that `coactbench run` can start a
 # sweep's fork server before it imports anything of its own (tests/test_pool.py holds this to the registry)
 SWEEP_KINDS = ("z_width",)

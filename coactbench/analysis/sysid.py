@@ -91,7 +91,7 @@ class DeviceClockRecord:
     grid_shift_s: float  # the grid's shift from the envelope: the median lag of the commands' readings
     lag_p50_s: float  # how long after its tick (on the envelope) a reading was taken: median
     lag_p99_s: float  # and 99th percentile
-    lag_max_s: float  # and at most: the longest the record went without a reading, beyond its tick
+    lag_max_s: float  # and at most (a tick the host started late, or one the device served late)
     repeated: int  # readings the device timed at the same instant as the one before
 
 

@@ -47,7 +47,7 @@ def report(
     # analysis are left out later): from SECTIONS_POOL_FROM on, or with --jobs N, the workers' fork server starts
     # now and imports what they need while this process imports its own (matplotlib, scipy) and checks the runs
     guess = len(named) if named else (len(list(folder.glob("*.h5"))) if folder.is_dir() else 0)
-    n_jobs = jobs if jobs is not None else (pool.default_jobs() if guess >= pool.SECTIONS_POOL_FROM else 1)
+    n_jobs = pool.section_jobs(jobs, guess)
     if n_jobs > 1 and guess > 1:
         pool.warm_up(pool.SECTION_PRELOAD)
     from ..report import analyzed_runs_in, write_report  # matplotlib is slow to import: only when needed

@@ -586,11 +586,9 @@ def write_report(
         if Path(p).resolve() not in [u.resolve() for u in unique]:
             unique.append(Path(p))
     runs = [load_report_run(p, allow_modified) for p in unique]
-    if jobs is None:
-        from .. import pool
+    from ..pool import section_jobs
 
-        jobs = pool.default_jobs() if len(runs) >= pool.SECTIONS_POOL_FROM else 1
-    html = render_report(runs, created_utc=created_utc, jobs=jobs)
+    html = render_report(runs, created_utc=created_utc, jobs=section_jobs(jobs, len(runs)))
     try:
         write_text_atomic(out_path, html)  # a temporary file beside it, renamed over it: all or nothing
     except OSError as exc:
