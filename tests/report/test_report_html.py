@@ -232,7 +232,8 @@ def test_a_report_of_fewer_runs_than_pool_from_runs_is_drawn_here_by_default(ana
 
     monkeypatch.setattr(pool, "map_in_order", in_order_here)
     monkeypatch.setattr(pool, "default_jobs", lambda: 2)
-    paths = [analyzed_runs[n] for n in ORDER]
+    paths = [analyzed_runs[n] for n in ("step", "wall")]
+    monkeypatch.setattr(pool, "SECTIONS_POOL_FROM", len(paths) + 1)
     build.write_report(paths, tmp_path / "few.html", jobs=None)
     assert asked == []
     monkeypatch.setattr(pool, "SECTIONS_POOL_FROM", len(paths))
