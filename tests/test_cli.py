@@ -86,23 +86,14 @@ def test_a_ctrl_c_at_a_sweeps_start_is_one_line_from_every_process(tmp_path):
     is importing its preload while the command imports its own. Sent as soon as the server exists,
     wherever either stands then (the command may still be starting it, its SIGINT ignored): the
     command's one line, exit 130, and no traceback from anyone."""
-    import os
-    import signal
-    import subprocess
     import sys
-    import time
     from pathlib import Path
+
+    from tests._process import interrupt_as_the_fork_server_appears
 
     example = Path(__file__).resolve().parents[1] / "protocols" / "z_width.yaml"
     cmd = [sys.executable, "-m", "coactbench.cli", "run", str(example), "-q", "-o", str(tmp_path / "zw")]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
-    deadline = time.monotonic() + 60
-    # the resource tracker is started first, then the fork server: sent as the server appears
-    while proc.poll() is None and time.monotonic() < deadline and len(children.read_text().split()) < 2:
-        time.sleep(0.002)
-    os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    code, err = interrupt_as_the_fork_server_appears(cmd)
+    assert code == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert err.strip() == "interrupted" or err.startswith("error: sweep stopped: interrupted by the user"), err

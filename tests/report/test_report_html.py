@@ -247,27 +247,12 @@ def test_a_ctrl_c_at_a_parallel_reports_start_is_one_line_and_writes_nothing(ana
     """A terminal's Ctrl-C reaches the command and the sections' fork server (importing matplotlib and scipy
     while the command imports its own): sent as the server appears, the command's one line, exit 130, no
     traceback from anyone, and no page."""
-    import os
-    import signal
-    import time
+    from tests._process import interrupt_as_the_fork_server_appears
 
     out = tmp_path / "report.html"
     cmd = [sys.executable, "-m", "coactbench.cli", "report", *(str(analyzed_runs[n]) for n in ORDER)]
-    proc = subprocess.Popen(
-        [*cmd, "-o", str(out), "--jobs", "2"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
-    deadline = time.monotonic() + 60
-    # the resource tracker is started first, then the fork server: sent as the server appears
-    while proc.poll() is None and time.monotonic() < deadline and len(children.read_text().split()) < 2:
-        time.sleep(0.002)
-    os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    code, err = interrupt_as_the_fork_server_appears([*cmd, "-o", str(out), "--jobs", "2"])
+    assert code == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert err.strip() == "interrupted", err
     assert not out.exists() and list(tmp_path.iterdir()) == []
