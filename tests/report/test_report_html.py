@@ -218,7 +218,7 @@ def test_sections_drawn_on_two_processes_give_the_same_page(analyzed_runs, tmp_p
     assert pages[0].count("<svg") == 6 and pages[1] == pages[0]
 
 
-def test_a_report_of_fewer_runs_than_pool_from_runs_is_drawn_here_by_default(analyzed_runs, tmp_path, monkeypatch):
+def test_a_report_of_fewer_runs_than_sections_pool_from_is_drawn_here_by_default(analyzed_runs, tmp_path, monkeypatch):
     """Without jobs, a report starts a pool only from pool.SECTIONS_POOL_FROM runs on (its start costs more than a few
     sections); with more runs it spreads them over a process per core."""
     from coactbench import pool
