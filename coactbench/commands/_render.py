@@ -136,6 +136,14 @@ def folder_or_files(run_files: list[Path] | None) -> tuple[list[Path] | None, Pa
     return None, folders[0]
 
 
+def runs_given(named: list[Path] | None, folder: Path, at_most: int) -> int:
+    """How many runs a command is given, up to at_most, without reading one: the names, or the run files
+    (*.h5) in the folder. What it decides on (whether to start a pool's fork server) is a guess at worst."""
+    if named:
+        return min(len(named), at_most)
+    return sum(1 for _ in zip(range(at_most), folder.glob("*.h5"))) if folder.is_dir() else 0
+
+
 def print_sweep_results(console: Console, results: dict) -> None:
     """A Z-width sweep's results as `run` ends with them: the boundary rows, and the oscillation well outside."""
     rows = (results.get("boundary") or {}).get("value") or []

@@ -12,7 +12,7 @@ import typer
 from rich.console import Console
 
 from ..errors import InputError, LimitFailed
-from ._render import OUTCOME_STYLE, folder_or_files, jobs_option
+from ._render import OUTCOME_STYLE, folder_or_files, jobs_option, runs_given
 
 if TYPE_CHECKING:
     from ..analyze import RunAnalysis, Verified
@@ -108,13 +108,6 @@ def _checked(run: RunData, allow_modified: bool) -> Checked | None:
     return Checked(after, Verified(warning)) if after is not None and after == before else None
 
 
-def _more_than_one_run(run_files: list[Path] | None, folder: Path) -> bool:
-    """Whether there are files to share out: the named ones, or the run files (*.h5) in the folder."""
-    if run_files:
-        return len(run_files) > 1
-    return folder.is_dir() and sum(1 for _ in zip(range(2), folder.glob("*.h5"))) > 1
-
-
 def analyze(
     run_files: list[Path] = typer.Argument(
         None,
@@ -144,7 +137,7 @@ def analyze(
 
     named, folder = folder_or_files(run_files)
     n_jobs = default_jobs() if jobs is None else jobs
-    if n_jobs > 1 and _more_than_one_run(named, folder):
+    if n_jobs > 1 and runs_given(named, folder, 2) > 1:  # files to share out
         warm_up(_PRELOAD)  # the workers' imports, while this process imports its own and checks the files
     from ..storage import read_run, run_files_in
 

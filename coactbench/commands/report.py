@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 
 from ..errors import InputError, LimitFailed
-from ._render import folder_or_files, jobs_option
+from ._render import folder_or_files, jobs_option, runs_given
 
 console = Console(highlight=False, soft_wrap=True)  # a path is never broken across lines
 err = Console(stderr=True, highlight=False, soft_wrap=True)
@@ -46,7 +46,7 @@ def report(
     # how many runs the page will have, guessed from the names or the folder's run files (those without a current
     # analysis are left out later): from SECTIONS_POOL_FROM on, or with --jobs N, the workers' fork server starts
     # now and imports what they need while this process imports its own (matplotlib, scipy) and checks the runs
-    guess = len(named) if named else (len(list(folder.glob("*.h5"))) if folder.is_dir() else 0)
+    guess = runs_given(named, folder, pool.SECTIONS_POOL_FROM)
     n_jobs = pool.section_jobs(jobs, guess)
     if n_jobs > 1 and guess > 1:
         pool.warm_up(pool.SECTION_PRELOAD)
