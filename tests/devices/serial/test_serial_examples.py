@@ -3,9 +3,10 @@
 Each protocol runs twice: on the simulated rig directly, and with `--device serial` against the
 emulator (its hand plays the same protocol). Both runs are analysed, and the key results must
 agree within 10 %. The serial runs take real time, so they are marked `realtime`, and the two
-longest are shortened (SHORTER: the sweep from 40 s to 21 s, its first amplitude 20 deg instead of
-4, so four amplitudes are fitted before the contact at 34 deg; free motion 15 s instead of 30), some
-55 s in all instead of 90: both runs play the same shortened protocol, which is what is compared.
+longest are shortened (SHORTER: the sweep from 40 s to 21 s, its amplitudes 9 deg apart instead of
+4, so four amplitudes spanning 4-31 deg are fitted before the contact at 34 deg; free motion 15 s
+instead of 30), some 55 s in all instead of 90: both runs play the same shortened protocol, which is
+what is compared.
 They sample at 200 Hz instead of 1000 Hz so that a busy two-core machine keeps up with the round
 trips, and get the margins of test_serial_e2e.py (a generous watchdog and host timeout): a stalled
 host neither loses its motor nor aborts for a loop overrun.
@@ -39,7 +40,8 @@ ON_SCHEDULE_S = 0.025  # five 200 Hz sample periods
 # tighter where one stall moves the headline: free space's is a maximum (a stall that lets the link reach the
 # constraint, which then stops following, is a force spike no other tick has: a 24.5 ms stall under load gave
 # 0.426 N against the direct 0.376 N), the MLS delay is compared to 0.3 ms (one 9.1 ms stall gave +0.51 ms),
-# and the shortened sweep fits its slope to four amplitudes (one 13.1 ms stall in CI gave 0.0380 against 0.0473)
+# and the shortened sweep fits its slope to four amplitudes (one 13.1 ms stall in CI gave 0.0380 against 0.0473,
+# when they were 20-32 deg)
 ON_SCHEDULE_TIGHT_S = {"free": 0.010, "mls": 0.005, "sweep": 0.010}
 LATE_TICKS_FRACTION = 0.01  # of the ticks, later than one sample period
 TRIES = 3
@@ -53,7 +55,12 @@ AGAIN_ON_A_DIFFERENCE = 1
 
 # per example: what is shortened (text of the protocol -> its replacement)
 SHORTER = {
-    "sweep": {"amplitudes_deg: {start: 4,": "amplitudes_deg: {start: 20,"},
+    # Over the ports each half-cycle's peak clearance takes the loop's own latency as well (the
+    # command is sent after the board's reading), 1-3 encoder counts more than the direct sim's at
+    # 20-32 deg, varying with the host's load. Four amplitudes 4 deg apart (20-32) put that into the
+    # slope and R²: beside two CPU hogs, five runs gave the slope -3.5 to +5.8 % from the direct sim
+    # and R² 0.907-0.999 (CI once 0.928, +14 %); over 4-31 deg, +1.6 to +3.1 % and 0.992-0.999.
+    "sweep": {"amplitudes_deg: {start: 4, stop: 48, step: 4}": "amplitudes_deg: {start: 4, stop: 48, step: 9}"},
     "free": {"duration_s: 30\n": "duration_s: 15\n"},
 }
 
