@@ -12,7 +12,11 @@ start (store.POOL_FROM_S); the third catalog line forces the pool to show what i
 
 The machine may be shared: each figure is printed with the load average, and beside the analyze figure
 this machine's own ceiling, what two processes of pure arithmetic gain over one at that moment (about
-2.0x on an idle 2-core machine; less when something else runs). `--all-mls` adds a second, separately
+2.0x on an idle 2-core machine; less when something else runs), and the analysis's own: the same runs
+analysed (read and analysed, nothing written) on two processes that have imported everything and
+analysed a run already, against one such process. That is what --jobs 2 would gain with no start-up,
+no imports and no files written; a run's analysis on two processes at once takes longer than alone
+where the two share what arithmetic does not (memory, caches). `--all-mls` adds a second, separately
 labelled figure: a folder of as many MLS runs and no step runs (the costly kind alone).
 
     python benchmarks/bench_parallel_analyze.py [--runs 20] [--repeat 3] [--all-mls]
@@ -59,6 +63,35 @@ def make_runs(folder: Path, n: int, kinds: tuple[str, ...] = ("step", "mls")) ->
         )
 
 
+def _analyse(path: str) -> float:
+    """Read and analyse one run here, nothing written; its CPU seconds."""
+    from coactbench.analyze import analyze_run
+    from coactbench.storage import read_run
+
+    start = time.process_time()
+    analyze_run(read_run(path, with_truth=False, channels=()))
+    return time.process_time() - start
+
+
+def analysis_ceiling(runs: Path) -> tuple[float, float, float]:
+    """(ratio, CPU s a run alone, CPU s a run two at a time): the runs analysed on one warm process against two."""
+    import multiprocessing
+
+    # the costly kind first, as --jobs hands them out
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # read by the spawned workers' numpy, as by the commands'
+    paths = sorted((str(p) for p in runs.glob("*.h5")), key=lambda p: "mls" not in Path(p).name)
+    walls, cpus = {}, {}
+    for workers in (1, 2):
+        # spawn, not the fork server (see _machine.machine_ceiling); each worker analyses a run as it starts, so
+        # that its imports are done before the clock starts
+        with multiprocessing.get_context("spawn").Pool(workers, initializer=_analyse, initargs=(paths[0],)) as pool:
+            pool.map(_analyse, paths[:workers], chunksize=1)  # returns once the workers are up
+            t0 = time.perf_counter()
+            cpus[workers] = pool.map(_analyse, paths, chunksize=1)
+            walls[workers] = time.perf_counter() - t0
+    return walls[1] / walls[2], statistics.mean(cpus[1]), statistics.mean(cpus[2])
+
+
 def timed(cmd: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, subprocess.CompletedProcess]:
     start = time.perf_counter()
     proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
@@ -102,6 +135,7 @@ def main() -> None:
         def analyze_figure(made: str, label: str) -> None:
             """analyze of a fresh copy of root/made: --jobs 1 and --jobs 2 alternated, their medians, ratio, ceiling."""
             ceiling = machine_ceiling()
+            workload, cpu_alone, cpu_two = analysis_ceiling(root / made)
             before = load()
             times: dict[int, list[float]] = {1: [], 2: []}
             outputs: dict[int, tuple] = {}
@@ -120,6 +154,10 @@ def main() -> None:
             print(
                 f"    this machine's ceiling (2 processes of arithmetic against 1): {ceiling:.2f}x before, "
                 f"{machine_ceiling():.2f}x after; {before} before, {load()} after"
+            )
+            print(
+                f"    the analysis's own ceiling (the same runs on 2 warm processes against 1, nothing written): "
+                f"{workload:.2f}x; a run's CPU {cpu_alone:.3f} s alone, {cpu_two:.3f} s two at a time"
             )
 
         # analyze: every run in runs/ lacking a current analysis
