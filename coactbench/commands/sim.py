@@ -81,7 +81,7 @@ def serve(
 ) -> None:
     """Serve the simulated rig on two ptys (coact-usm/1 and SRI M8128) until Ctrl-C."""
     from ..devices.serial.emulator import Emulator, Faults
-    from ..kinds import make_hand
+    from ..kinds import HandsInTurn
     from ..protocol import load_protocol
     from ..rig import load_rig
 
@@ -90,7 +90,7 @@ def serve(
     from ..backends import check_seed
 
     emulator_seed = check_seed(rig.config.sim.seed if seed is None else seed)
-    hand_script = None if protocol is None else (lambda: make_hand(protocol, rig.config, emulator_seed))
+    hand_script = None if protocol is None else HandsInTurn(protocol, rig.config, emulator_seed)
     faults = Faults(
         latency_s=latency_ms / 1000.0,
         drop_rate=drop_rate,
@@ -112,7 +112,7 @@ def serve(
             out.print(str(event), markup=False)
 
     emulator = Emulator(rig.config, hand_script, seed=seed, faults=faults, on_event=show, rt_priority=rt_priority)
-    what = f"the hand plays {protocol.name!r} from each EN 1" if protocol is not None else "the hand is off"
+    what = hand_script.describe() if hand_script is not None else "the hand is off"
     _serve_until_stopped(emulator, write_rig, baud, what)
     if not quiet:
         heard = ", ".join(f"{k} x{v}" for k, v in sorted(emulator.received.items())) or "nothing"

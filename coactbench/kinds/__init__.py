@@ -94,6 +94,34 @@ def make_hand(model: Any, rig: Any, seed: int) -> Any:
     return kind_of(model).hand(model, rig, seed)
 
 
+class HandsInTurn:
+    """The emulator's operator, take after take (each EN 1 starts a take): a protocol's hand each take,
+    and a sweep's (Kind.points) its points' hands in their order, as a sweep over serial runs them one
+    after the other, each with its own EN 1; after the last point the first again (the next sweep).
+    A point's hand takes the seed the sweep gives that point (seed + index)."""
+
+    def __init__(self, model: Any, rig: Any, seed: int):
+        self.model, self.rig, self.seed = model, rig, seed
+        self.points = kind_of(model).points(model) or []
+        self.takes = 0
+        self.playing: str | None = None  # what the latest take plays: the point's label, None for a protocol
+
+    def __call__(self) -> Any:
+        if not self.points:
+            self.takes += 1
+            return make_hand(self.model, self.rig, self.seed)
+        point = self.points[self.takes % len(self.points)]
+        self.takes += 1
+        self.playing = f"point {point.index + 1} of {len(self.points)}, {point.label}"
+        return make_hand(point.model, self.rig, self.seed + point.index)
+
+    def describe(self) -> str:
+        """What the hand plays, for `sim serve`'s banner."""
+        if not self.points:
+            return f"the hand plays {self.model.name!r} from each EN 1"
+        return f"the hand plays the {len(self.points)} points of {self.model.name!r} in turn, one from each EN 1"
+
+
 def paper_values() -> dict[tuple[str, str], Any]:
     """Every result's value in the paper, keyed by (kind, result name)."""
     return {

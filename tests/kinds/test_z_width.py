@@ -272,3 +272,26 @@ def test_what_bounds_the_oscillation_is_the_rig_files(builtin_rig, paper_rig):
     linear = contact_limits(paper_rig.config)  # a rotor that follows its driver has no speed-torque line
     assert linear.speed_limit_m_per_s == math.inf and linear.stall_n == math.inf
     assert linear.holding_n == pytest.approx(0.64 / 0.16)
+
+
+def test_the_emulators_hands_play_a_sweeps_points_in_turn(paper_rig):
+    """kinds.HandsInTurn: over serial a sweep runs its points one after the other, each from its own EN 1, so the
+    emulator's operator plays point k's hand (its grip, its wall) at the k-th take, then the first again."""
+    model = load_protocol(EXAMPLE, paper_rig.config).model
+    points = kinds.get("z_width").points(model)
+    hands = kinds.HandsInTurn(model, paper_rig.config, seed=7)
+    assert hands.describe() == f"the hand plays the {len(points)} points of 'z-width' in turn, one from each EN 1"
+    for point in [*points, points[0]]:
+        hand = hands()
+        grip = model.grips[point.model.point.grip]
+        assert isinstance(hand, ZWidthHand)
+        assert (hand.mass_kg, hand.stiffness_n_per_mm) == (grip.mass_kg, grip.stiffness_n_per_mm)
+        assert vars(hand) == vars(kinds.make_hand(point.model, paper_rig.config, 7 + point.index))
+        assert hands.playing == f"point {point.index + 1} of {len(points)}, {point.label}"
+    # the firm grip's points come after the light's: the hands differ where the grips do
+    assert {model.grips[p.model.point.grip].mass_kg for p in points} == {0.1, 0.3}
+    # a protocol that is no sweep: its own hand every take, nothing more to say
+    wall = load_protocol(REPO / "protocols" / "wall.yaml", paper_rig.config).model
+    one = kinds.HandsInTurn(wall, paper_rig.config, seed=7)
+    assert type(one()) is type(one()) and one.takes == 2 and one.playing is None
+    assert one.describe() == "the hand plays 'wall-10deg' from each EN 1"

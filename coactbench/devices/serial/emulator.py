@@ -576,9 +576,11 @@ class Emulator:
         self.world.set_enabled(True)
         self._watchdog_tripped = False
         self._last_p = now
-        self._event(
-            "usm", "EN 1: motor enabled" + (f" (take {self.takes} of the operator script)" if self.hand_script else "")
-        )
+        take = ""
+        if self.hand_script is not None:
+            playing = getattr(self.hand_script, "playing", None)  # a sweep's point (kinds.HandsInTurn)
+            take = f" (take {self.takes} of the operator script{': ' + playing if playing else ''})"
+        self._event("usm", "EN 1: motor enabled" + take)
 
     # ---- SRI M8128 --------------------------------------------------------------------------
     def _sri_answer(self, cmd: str, args: str, ok: bool = True) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from coactbench.devices.serial.emulator import Emulator, Faults
-from coactbench.kinds import make_hand
+from coactbench.kinds import HandsInTurn
 from coactbench.rig import load_rig
 
 from .helpers import TEST_WATCHDOG_MS
@@ -35,7 +35,7 @@ def make_emulator():
 
     def make(rig_config, protocol=None, watchdog_ms: float = TEST_WATCHDOG_MS, **faults) -> Emulator:
         seed = rig_config.sim.seed  # the emulator's physics seed; the hand's too, as on the simulated rig
-        hand_script = None if protocol is None else (lambda: make_hand(protocol, rig_config, seed))
+        hand_script = None if protocol is None else HandsInTurn(protocol, rig_config, seed)
         emu = Emulator(rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms).start()
         made.append(emu)
         emu.self_test()

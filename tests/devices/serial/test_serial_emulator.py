@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 import time
+from pathlib import Path
 
 import pytest
 import serial
@@ -263,6 +264,32 @@ def test_each_enable_starts_a_take_of_the_operator_script(paper_config, make_emu
     assert fb.usm_deg == pytest.approx(fb.link_deg, abs=0.5)
     assert emu.takes == 1
     usm.close()
+
+
+ZWIDTH = (Path(__file__).resolve().parents[3] / "protocols" / "z_width.yaml").read_text()
+TWO_GRIPS = ZWIDTH.replace("stiffness_n_per_mm: [0.4, 0.5,", "stiffness_n_per_mm: [0.5]  #").replace(
+    "damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]"
+)
+
+
+def test_a_sweeps_points_are_played_one_from_each_enable(paper_config, make_emulator):
+    """Over serial a z_width grid runs its points one after the other, each from its own EN 1: the emulator's hand
+    plays point k at the k-th take (its grip), then the first again, and its log says which."""
+    grid = protocol_from_text(TWO_GRIPS, paper_config).model
+    emu = make_emulator(paper_config, grid)
+    usm = CoactUsm(emu.usm_port, 921600, TEST_TIMEOUT_S)
+    masses = []
+    for _ in range(3):
+        usm.enable()
+        masses.append(emu.world.hand.mass_kg)
+        usm.disable()
+    usm.close()
+    assert masses == [0.1, 0.3, 0.1]  # light, firm, light
+    assert [e.message for e in emu.events("EN 1")] == [
+        "EN 1: motor enabled (take 1 of the operator script: point 1 of 2, p000_K0p5_B3_light)",
+        "EN 1: motor enabled (take 2 of the operator script: point 2 of 2, p001_K0p5_B3_firm)",
+        "EN 1: motor enabled (take 3 of the operator script: point 1 of 2, p000_K0p5_B3_light)",
+    ]
 
 
 def test_faults_are_checked():
