@@ -18,17 +18,14 @@ def _contracts() -> dict[str, dict]:
 
 
 def test_every_library_module_is_held_to_the_layers():
-    top = {f"coactbench.{m.name}" for m in pkgutil.iter_modules(coactbench.__path__)} - {
-        "coactbench.cli",
-        "coactbench.commands",
-        "coactbench.__main__",
-    }
+    above = {"coactbench.entry", "coactbench.cli", "coactbench.commands"}  # the program, above the library
+    top = {f"coactbench.{m.name}" for m in pkgutil.iter_modules(coactbench.__path__)} - above - {"coactbench.__main__"}
     contracts = _contracts()
     assert set(contracts["the library does not import commands or cli"]["source_modules"]) == top
     analysis = set(contracts["analysis imports no project module but lti"]["forbidden_modules"])
-    assert analysis == (top | {"coactbench.cli", "coactbench.commands"}) - {"coactbench.analysis", "coactbench.lti"}
+    assert analysis == (top | above) - {"coactbench.analysis", "coactbench.lti"}
     lti = set(contracts["lti imports no project module"]["forbidden_modules"])
-    assert lti == (top | {"coactbench.cli", "coactbench.commands"}) - {"coactbench.lti"}
+    assert lti == (top | above) - {"coactbench.lti"}
 
 
 def test_every_command_is_independent_of_the_others():
