@@ -46,6 +46,7 @@ def main() -> None:
             for line in f.read_text().splitlines():
                 took, own, kids, nodeid = line.split(" ", 3)
                 rows.append((float(took), float(own), float(kids), nodeid))
+        runs = [line.split() for g in Path(out).glob("*.runs") for line in g.read_text().splitlines()]
     summary = done.stdout.strip().splitlines()[-1] if done.stdout.strip() else done.stderr.strip()[-300:]
     cpu = (after.children_user + after.children_system) - (before.children_user + before.children_system)
     tests_cpu = sum(r[1] + r[2] for r in rows)
@@ -59,6 +60,17 @@ def main() -> None:
     print(
         f"{len(small)} of {len(rows)} tests take under 0.5 s of CPU each, {sum(r[1] + r[2] for r in small):.0f} s "
         f"in all; the other {len(rows) - len(small)} take {tests_cpu - sum(r[1] + r[2] for r in small):.0f} s"
+    )
+    seen: set[str] = set()
+    repeated = 0.0
+    for cpu_s, what, _ in runs:
+        if what in seen:
+            repeated += float(cpu_s)
+        seen.add(what)
+    print(
+        f"{len(runs)} runs made in the tests' own processes (runner.run_protocol; the `coactbench run` processes "
+        f"they start are apart), {sum(float(r[0]) for r in runs):.0f} s of CPU; {len(seen)} distinct "
+        f"(protocol, rig, seed, devices), the repeats {repeated:.0f} s"
     )
     by_file: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0, 0.0])
     for took, own, kids, nodeid in rows:
