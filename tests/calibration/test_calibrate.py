@@ -155,9 +155,9 @@ def test_a_guarded_decision_fails_when_the_limit_moves_inside_u(shipped):
 
 
 @pytest.mark.skipif(find_chromium() is None, reason="Chromium is not installed (.ci/run installs it)")
-def test_the_certificate_renders_without_errors(shipped, tmp_path):
+def test_the_certificate_renders_without_errors(shipped):
     folder, doc, _ = shipped
-    seen = inspect_page(folder / "certificate.html", tmp_path / "certificate.png", evaluate="document.body.innerText")
+    seen = inspect_page(folder / "certificate.html", evaluate="document.body.innerText")
     assert seen["exceptions"] == [] and seen["requests"] == []
     assert [c for c in seen["console"] if c["level"] in ("error", "warning")] == []
     text = seen["value"]

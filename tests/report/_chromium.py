@@ -3,7 +3,7 @@
 `inspect_page(html_path, screenshot_path)` loads a local file unmodified, waits for it to
 load, and returns what a reader would see: every <figure class="plot">'s rendered size, the
 console messages and log entries of level error or warning, uncaught exceptions, and every
-request that was not the page itself; it also saves a full-page PNG screenshot.
+request that was not the page itself; given a path, it also saves a full-page PNG screenshot.
 """
 
 from __future__ import annotations
@@ -143,8 +143,11 @@ MEASURE = """
 """
 
 
-def inspect_page(html_path: Path, screenshot_path: Path, width: int = 1280, evaluate: str | None = None) -> dict:
-    """What the page shows; `evaluate` is a JavaScript expression whose value is returned as "value"."""
+def inspect_page(
+    html_path: Path, screenshot_path: Path | None = None, width: int = 1280, evaluate: str | None = None
+) -> dict:
+    """What the page shows; `evaluate` is a JavaScript expression whose value is returned as "value". The
+    full-page screenshot is taken only where a path is given (a tall page's PNG is a good part of the cost)."""
     binary = find_chromium()
     if binary is None:
         raise FileNotFoundError("no chromium binary")
@@ -180,17 +183,18 @@ def inspect_page(html_path: Path, screenshot_path: Path, width: int = 1280, eval
                 {"expression": "document.documentElement.scrollHeight", "returnByValue": True},
                 session=session,
             )["result"]["value"]
-            shot = pipe.send(
-                "Page.captureScreenshot",
-                {
-                    "format": "png",
-                    "captureBeyondViewport": True,
-                    "clip": {"x": 0, "y": 0, "width": width, "height": page_height, "scale": 1},
-                },
-                session=session,
-                timeout_s=60,
-            )
-            Path(screenshot_path).write_bytes(base64.b64decode(shot["data"]))
+            if screenshot_path is not None:
+                shot = pipe.send(
+                    "Page.captureScreenshot",
+                    {
+                        "format": "png",
+                        "captureBeyondViewport": True,
+                        "clip": {"x": 0, "y": 0, "width": width, "height": page_height, "scale": 1},
+                    },
+                    session=session,
+                    timeout_s=60,
+                )
+                Path(screenshot_path).write_bytes(base64.b64decode(shot["data"]))
             # let late console messages arrive
             pipe.send("Runtime.evaluate", {"expression": "1"}, session=session)
         finally:

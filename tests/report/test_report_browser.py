@@ -47,8 +47,8 @@ LAYOUT = """
 """
 
 
-def _layout(page, tmp_path, width: int) -> dict:
-    seen = inspect_page(page, tmp_path / f"report-{width}.png", width=width, evaluate=LAYOUT)
+def _layout(page, width: int) -> dict:
+    seen = inspect_page(page, width=width, evaluate=LAYOUT)
     assert seen["exceptions"] == []
     assert [c for c in seen["console"] if c["level"] in ("error", "warning", "assert")] == []
     assert [e for e in seen["log"] if e["level"] in ("error", "warning")] == []
@@ -57,14 +57,14 @@ def _layout(page, tmp_path, width: int) -> dict:
 
 
 @pytest.fixture(scope="module")
-def layout_at(five_run_report, tmp_path_factory):
+def layout_at(five_run_report):
     """layout_at(width) -> _layout of the five-run report at that width, measured once (a Chromium each) for the
     module's tests, which only read it."""
     measured: dict[int, dict] = {}
 
     def get(width: int) -> dict:
         if width not in measured:
-            measured[width] = _layout(five_run_report["path"], tmp_path_factory.mktemp(f"layout-{width}"), width)
+            measured[width] = _layout(five_run_report["path"], width)
         return measured[width]
 
     return get
@@ -107,7 +107,7 @@ def test_the_harness_sees_console_errors_and_requests(tmp_path):
         "</body></html>",
         encoding="utf-8",
     )
-    seen = inspect_page(page, tmp_path / "bad.png")
+    seen = inspect_page(page)
     assert any(c["level"] == "error" and "boom" in c["text"] for c in seen["console"])
     assert seen["exceptions"]
     assert any("127.0.0.1:9" in r for r in seen["requests"])
@@ -140,7 +140,6 @@ def test_an_aborted_run_shows_its_status_in_red(hostile_aborted_run, tmp_path):
     assert main(["report", str(hostile_aborted_run), "-o", str(page)]) in (0, 3)
     seen = inspect_page(
         page,
-        tmp_path / "aborted.png",
         evaluate="""
         Array.from(document.querySelectorAll('.status-bad')).map(e => [e.textContent, getComputedStyle(e).color])""",
     )
