@@ -44,11 +44,9 @@ def test_each_rule_fires_on_the_point_that_completes_its_pattern():
 def test_false_alarm_rate_in_control_is_what_the_rule_promises(rule):
     """Independent N(0, 1) values with the centre and sigma known: the share of points each rule fires on."""
     rng = np.random.default_rng(2026 + rule)
-    n_series, n = 4000, 250
-    fired = windows = 0
-    for _ in range(n_series):
-        fired += int(rule_hits(rng.standard_normal(n), 0.0, 1.0)[rule].sum())
-        windows += n - WINDOW[rule] + 1
+    n = 1_000_000  # one long in-control series: its windows overlap as those of many short ones do
+    fired = int(rule_hits(rng.standard_normal(n), 0.0, 1.0)[rule].sum())
+    windows = n - WINDOW[rule] + 1
     p = PER_POINT_FALSE_ALARM[rule]
     expected = p * windows
     # a rule fires in clusters (a run of ten fires rule 2 twice), so the count spreads more than a
