@@ -28,9 +28,9 @@ from ..runner import run_protocol
 from ..storage import analysis_path, os_error_reason, read_run, write_json_atomic
 from ..storage.reader import read_attrs
 from ..yamlio import load_model, parse_yaml_text
+from . import STATE_FILE
 from .campaign import Campaign, CampaignModel, PlannedRun
 
-STATE_FILE = "campaign.json"
 STATE_FORMAT = "coactbench.campaign"
 UNFINISHED = "unfinished"
 

@@ -212,11 +212,11 @@ def _sweep_of(folder: Path) -> tuple[dict | None, str | None]:
 def _calibration_of(folder: Path) -> dict | None:
     """A calibration campaign's folder as `show` tells it (None for any other): its decision and where its
     certificate is, or that it is unfinished and how to finish it."""
+    from ..calibration import STATE_FILE
     from ..catalog.records import CALIBRATION_FILE, read_calibration
 
-    # calibration.run.STATE_FILE, named here: importing that module would cost every `show` 0.2 s
     if not (folder / CALIBRATION_FILE).is_file():
-        if not (folder / "campaign.json").is_file():
+        if not (folder / STATE_FILE).is_file():
             return None
         return {"finished": False, "resume": f"coactbench calibrate --resume {folder}"}
     try:
