@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from importlib.metadata import entry_points
+
+from coactbench.pool import ONE_THREAD
 
 # A real SIGINT, sent to the process by itself as typer is about to be imported (the first of the command
 # line's modules): Python's own handler turns it into a KeyboardInterrupt inside that import, as a Ctrl-C
@@ -47,3 +50,15 @@ def test_without_a_ctrl_c_the_entry_runs_the_command():
         timeout=60,
     )
     assert proc.returncode == 0 and proc.stdout.startswith("coactbench "), proc
+
+
+BLAS_THREADS = "import os, sys; from coactbench.entry import main; main(); print(sys.argv[1:], [os.environ.get(n) for n in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')])"
+
+
+def test_the_program_asks_blas_for_one_thread_unless_told_otherwise():
+    env = {k: v for k, v in os.environ.items() if k not in ONE_THREAD}
+    proc = subprocess.run([sys.executable, "-c", BLAS_THREADS, "--version"], capture_output=True, text=True, env=env)
+    assert proc.stdout.splitlines()[-1] == "['--version'] ['1', '1', '1']", proc
+    env["OPENBLAS_NUM_THREADS"] = "4"  # the user's own choice stands
+    proc = subprocess.run([sys.executable, "-c", BLAS_THREADS, "--version"], capture_output=True, text=True, env=env)
+    assert proc.stdout.splitlines()[-1] == "['--version'] ['4', '1', '1']", proc
