@@ -272,7 +272,9 @@ def _sequential(jobs, loaded, summary: _Summary, tally: _Tally, stops: StopReque
         if prompt is not None and not prompt(points[job.index], tally.total):
             return (
                 "interrupted",
-                f"the operator stopped before point {job.index}; {tally.done} of {tally.total} points done",
+                # numbered from 1, as the prompt numbers it ("point 2/72: ...")
+                f"the operator stopped before point {job.index + 1} ({job.label}); {tally.done} of {tally.total} "
+                "points done",
             )
         tally.show(1)
         out = run_point(job)

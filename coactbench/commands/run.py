@@ -259,11 +259,17 @@ def _run_sweep(
     from ..sweep import SweepProgress, run_sweep
 
     n = len(loaded.kind.points(loaded.model) or [])
+    before: dict = {}  # the last point's values: what the operator must change comes first
 
     def prompt(point, total: int) -> bool:
         if quiet or not sys.stdin.isatty():
             return True
-        err.print(f"point {point.index + 1}/{total}: {point.label}", markup=False)
+        values = ", ".join(f"{k} {v}" for k, v in point.values.items())
+        err.print(f"point {point.index + 1}/{total}: {point.label} ({values})", markup=False)
+        changed = [f"{k} {before[k]} to {v}" for k, v in point.values.items() if k in before and before[k] != v]
+        if changed:  # e.g. the grip, which is the operator's to change
+            err.print(f"changed since the last point: {', '.join(changed)}", markup=False)
+        before.update(point.values)
         if loaded.model.operator.instructions:
             err.print(f"operator: {loaded.model.operator.instructions}", markup=False)
         return wait_for_enter(err, "Press Enter to run it (Ctrl-C stops the sweep) ")

@@ -434,20 +434,31 @@ def test_the_operator_is_told_what_to_do(make_emulator, tmp_path):
     assert read_run(out).status == "complete"
 
 
-@contextlib.contextmanager
-def _run_at_a_terminal(make_emulator, tmp_path: Path):
-    """The step run started with a pseudo-terminal as stdin, as a technician starts it.
-
-    Yields (emulator, process, pty master fd, what stderr showed up to the prompt, run file).
-    """
-    import pty
+def _until_prompt(proc, seen: bytes = b"", timeout_s: float = 30.0) -> bytes:
+    """stderr read until it shows a "Press Enter" prompt past `seen` (or the process ends, or the time is up)."""
     import select
     import time
 
-    protocol_path = tmp_path / "step.yaml"
-    protocol_path.write_text(STEP_WITH_INSTRUCTIONS)
+    start = len(seen)
+    deadline = time.monotonic() + timeout_s
+    while b"Press Enter" not in seen[start:] and time.monotonic() < deadline and proc.poll() is None:
+        if select.select([proc.stderr], [], [], 0.2)[0]:
+            seen += os.read(proc.stderr.fileno(), 4096)
+    return seen
+
+
+@contextlib.contextmanager
+def _run_at_a_terminal(make_emulator, tmp_path: Path, text: str = STEP_WITH_INSTRUCTIONS, sweep: bool = False):
+    """The step run (or `text`'s) started with a pseudo-terminal as stdin, as a technician starts it.
+
+    Yields (emulator, process, pty master fd, what stderr showed up to the prompt, run file: a sweep's folder).
+    """
+    import pty
+
+    protocol_path = tmp_path / "protocol.yaml"
+    protocol_path.write_text(text)
     emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
-    out = tmp_path / "at-terminal.h5"
+    out = tmp_path / ("sweeps" if sweep else "at-terminal.h5")
     master, slave = pty.openpty()
     proc = subprocess.Popen(
         [
@@ -460,7 +471,7 @@ def _run_at_a_terminal(make_emulator, tmp_path: Path):
             str(rig_path),
             "--device",
             "serial",
-            "-o",
+            "--out" if sweep else "-o",
             str(out),
         ],
         cwd=tmp_path,
@@ -470,12 +481,7 @@ def _run_at_a_terminal(make_emulator, tmp_path: Path):
     )
     os.close(slave)
     try:
-        seen = b""
-        deadline = time.monotonic() + 30
-        while b"Press Enter" not in seen and time.monotonic() < deadline and proc.poll() is None:
-            if select.select([proc.stderr], [], [], 0.2)[0]:
-                seen += os.read(proc.stderr.fileno(), 4096)
-        yield emu, proc, master, seen.decode(), out
+        yield emu, proc, master, _until_prompt(proc).decode(), out
     finally:
         os.close(master)
         if proc.poll() is None:
@@ -491,6 +497,39 @@ def test_at_a_terminal_the_run_waits_for_enter(make_emulator, tmp_path):
         proc.communicate(timeout=60)
     assert proc.returncode == 0
     assert read_run(out).status == "complete" and emu.received["EN 1"] == 1
+
+
+TWO_GRIPS = (
+    (REPO / "protocols" / "z_width.yaml")
+    .read_text()
+    .replace("stiffness_n_per_mm: [0.4, 0.5,", "stiffness_n_per_mm: [0.5]  #")
+    .replace("damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]")
+)
+
+
+@pytest.mark.realtime
+def test_at_a_terminal_a_sweep_asks_before_each_point_and_says_what_changed(make_emulator, tmp_path):
+    """A z_width grid over serial: each point waits for Enter, named with its values, and the second says the grip
+    changes; a Ctrl-C at its prompt stops the sweep with the first point kept."""
+    with _run_at_a_terminal(make_emulator, tmp_path, TWO_GRIPS, sweep=True) as (emu, proc, master, prompt, out):
+        assert "point 1/2: p000_K0p5_B3_light (stiffness_n_per_mm 0.5, damping_n_s_per_m 3.0, grip light)" in prompt
+        assert "changed since" not in prompt and "operator: Move the link into the wall" in prompt, prompt
+        assert emu.received["EN 1"] == 0  # nothing moves until Enter
+        os.write(master, b"\n")
+        second = _until_prompt(proc, prompt.encode(), timeout_s=60).decode()[len(prompt) :]
+        assert "point 2/2: p001_K0p5_B3_firm (stiffness_n_per_mm 0.5, damping_n_s_per_m 3.0, grip firm)" in second
+        assert "changed since the last point: grip light to firm" in second, second
+        assert emu.received["EN 1"] == 1
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130, stderr
+    (folder,) = out.iterdir()
+    assert stderr.decode().strip().splitlines()[-1] == (
+        "error: sweep stopped: the operator stopped before point 2 (p001_K0p5_B3_firm); 1 of 2 points done; "
+        f"finished points kept in {folder}"
+    )
+    assert sorted(p.name for p in folder.glob("*.h5")) == ["p000_K0p5_B3_light.h5"]
+    assert read_run(folder / "p000_K0p5_B3_light.h5").status == "complete" and emu.received["EN 1"] == 1
 
 
 def test_ctrl_c_at_the_prompt_cancels_and_writes_nothing(make_emulator, tmp_path):
