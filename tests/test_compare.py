@@ -53,3 +53,22 @@ def test_history_with_too_few_values_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "dc_gain: 1 value(s) in the catalog; a history needs at least 2" in err[0]
     assert not (tmp_path / "h.html").exists()
+
+
+def test_the_table_names_the_kind_once_and_keeps_each_unit_with_its_number(tmp_path, capsys, monkeypatch):
+    """At a terminal's 80 columns: the one kind in the title, every result name whole on its line, and the unit
+    beside each value and difference (no unit column to crowd the names)."""
+    monkeypatch.setenv("COLUMNS", "80")
+    long = "residual_crosscorr_worst"
+    a = write_run(tmp_path / "a.h5", results={"delay_s": (0.007, "s", [0.0069, 0.0071]), long: (0.36, "", None)})
+    b = write_run(tmp_path / "b.h5", results={"delay_s": (0.00705, "s", [0.00695, 0.00715]), long: (0.37, "", None)})
+    capsys.readouterr()
+    assert main(["compare", str(a), str(b), "-o", str(tmp_path / "cmp.html")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == f"mls: compared with 1: {a}"
+    table = [line for line in lines if line[:1] in "┏┃┡│└"]
+    assert table and max(len(line) for line in table) <= 80
+    (delay,) = [line for line in table if "│ delay_s " in line]
+    assert "0.007 ± 0.0001" in delay and "5e-05 s" in delay  # the value's unit may wrap to the next line
+    assert any(f"│ {long} " in line for line in table)
+    assert not any("…" in line for line in table)

@@ -70,23 +70,26 @@ def _num(value, digits: int = 6) -> str:
 
 
 def _render(rows, records) -> None:
-    table = Table(title="compared with 1: " + str(records[0].path), title_justify="left")
-    table.add_column("result")
-    table.add_column("unit")
-    for i in range(len(records)):
-        table.add_column(f"{i + 1}: value ± U", justify="right")
+    kinds = {row.kind for row in rows}
+    one_kind = len(kinds) == 1  # then named once, in the title, and the results by name alone
+    title = ("{}: ".format(*kinds) if one_kind else "") + "compared with 1: " + str(records[0].path)
+    table = Table(title=title, title_justify="left")
+    table.add_column("result", no_wrap=True)
+    for i in range(len(records)):  # a number too wide for its column wraps, never cut short
+        table.add_column(f"{i + 1}: value ± U", justify="right", overflow="fold")
         if i:
-            table.add_column(f"{i + 1} − 1", justify="right")
-            table.add_column("E_n", justify="right")
+            table.add_column(f"{i + 1} − 1", justify="right", overflow="fold")
+            table.add_column("E_n", justify="right", overflow="fold")
     for row in rows:
-        cells = [f"{row.kind} {row.name}", row.unit]
+        cells = [row.name if one_kind else f"{row.kind} {row.name}"]
+        unit = f" {row.unit}" if row.unit else ""  # with each number: one column less, so the names stay whole
         for i, c in enumerate(row.cells):
-            text = "" if c is None else _num(c.value) + ("" if c.u is None else f" ± {_num(c.u, 2)}")
+            text = "" if c is None else _num(c.value) + ("" if c.u is None else f" ± {_num(c.u, 2)}") + unit
             cells.append(text)
             if i:
                 en = "" if c is None or c.en is None else f"{c.en:.2f}"
                 cells += [
-                    "" if c is None else _num(c.difference, 3),
+                    "" if c is None else _num(c.difference, 3) + unit,
                     f"[bold red]{en}[/]" if c and c.significant else en,
                 ]
         table.add_row(*cells)
