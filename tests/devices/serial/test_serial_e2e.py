@@ -499,11 +499,13 @@ def test_at_a_terminal_the_run_waits_for_enter(make_emulator, tmp_path):
     assert read_run(out).status == "complete" and emu.received["EN 1"] == 1
 
 
+# two points (one K, one B, both grips), sampled at 200 Hz as the serial examples are, for a loaded machine
 TWO_GRIPS = (
     (REPO / "protocols" / "z_width.yaml")
     .read_text()
     .replace("stiffness_n_per_mm: [0.4, 0.5,", "stiffness_n_per_mm: [0.5]  #")
     .replace("damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]")
+    .replace("sample_hz: 1000\n", "sample_hz: 200\n")
 )
 
 
