@@ -19,6 +19,16 @@ from coactbench.devices.serial.emulator import Emulator
 TEST_WATCHDOG_MS = 2000.0  # no stall of a busy machine comes near it
 TEST_TIMEOUT_S = 1.0  # the host's timeout_s in the rig files the tests write
 
+# a two-point Z-width grid (one K, one B, both grips: p000_K0p5_B3_light then p001_K0p5_B3_firm), sampled at
+# 200 Hz as the serial examples are, for a loaded machine
+TWO_GRIPS = (
+    (Path(__file__).resolve().parents[3] / "protocols" / "z_width.yaml")
+    .read_text()
+    .replace("stiffness_n_per_mm: [0.4, 0.5,", "stiffness_n_per_mm: [0.5]  #")
+    .replace("damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]")
+    .replace("sample_hz: 1000\n", "sample_hz: 200\n")
+)
+
 
 def write_test_rig(emu: Emulator, path: Path, timeout_s: float = TEST_TIMEOUT_S, **kwargs) -> Path:
     """emu.write_rig(path, **kwargs), with timeout_s for both devices' links."""

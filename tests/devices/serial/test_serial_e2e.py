@@ -34,7 +34,7 @@ from coactbench.rig import load_rig
 from coactbench.runner import run_protocol
 from coactbench.storage import read_run
 
-from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, write_test_rig
+from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, TWO_GRIPS, write_test_rig
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -497,16 +497,6 @@ def test_at_a_terminal_the_run_waits_for_enter(make_emulator, tmp_path):
         proc.communicate(timeout=60)
     assert proc.returncode == 0
     assert read_run(out).status == "complete" and emu.received["EN 1"] == 1
-
-
-# two points (one K, one B, both grips), sampled at 200 Hz as the serial examples are, for a loaded machine
-TWO_GRIPS = (
-    (REPO / "protocols" / "z_width.yaml")
-    .read_text()
-    .replace("stiffness_n_per_mm: [0.4, 0.5,", "stiffness_n_per_mm: [0.5]  #")
-    .replace("damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]")
-    .replace("sample_hz: 1000\n", "sample_hz: 200\n")
-)
 
 
 @pytest.mark.realtime

@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import re
 import time
-from pathlib import Path
 
 import pytest
 import serial
@@ -23,7 +22,7 @@ from coactbench.errors import DeviceError
 from coactbench.protocol import protocol_from_text
 from coactbench.rig import load_rig
 
-from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS
+from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, TWO_GRIPS
 
 WATCHDOG_UNDER_TEST_MS = 200.0  # short enough to wait for, long enough that the host's next P is in time
 
@@ -264,12 +263,6 @@ def test_each_enable_starts_a_take_of_the_operator_script(paper_config, make_emu
     assert fb.usm_deg == pytest.approx(fb.link_deg, abs=0.5)
     assert emu.takes == 1
     usm.close()
-
-
-ZWIDTH = (Path(__file__).resolve().parents[3] / "protocols" / "z_width.yaml").read_text()
-TWO_GRIPS = ZWIDTH.replace("stiffness_n_per_mm: [0.4, 0.5,", "stiffness_n_per_mm: [0.5]  #").replace(
-    "damping_n_s_per_m: [0, 3]", "damping_n_s_per_m: [3]"
-)
 
 
 def test_a_sweeps_points_are_played_one_from_each_enable(paper_config, make_emulator):
