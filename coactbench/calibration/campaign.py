@@ -22,7 +22,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field
 
@@ -31,6 +31,9 @@ from ..kinds.base import Bounds
 from ..protocol import LoadedProtocol, load_protocol
 from ..rig import RigConfig
 from ..yamlio import LoadedYaml, StrictModel, dotted, load_model, read_yaml_file
+
+if TYPE_CHECKING:
+    from ..kinds import HandsInTurn
 
 Rule = Literal["simple", "guarded"]
 
@@ -88,6 +91,22 @@ class Campaign:
                     PlannedRun(i, k, self.model.seed + 100 * i + k, f"{i + 1:02d}-{loaded.model.name}-r{k + 1}.h5")
                 )
         return runs
+
+    def hands(self, rig: RigConfig) -> HandsInTurn:
+        """The emulator's operator for this campaign over serial: each planned run's hand, with its seed, in the
+        campaign's order (a run is one EN 1), so that a practice on the emulated rig plays every protocol's own."""
+        from ..kinds import HandsInTurn, Take
+
+        runs = self.planned_runs()
+        takes = [
+            Take(self.protocols[r.entry].model, r.seed, f"run {n + 1} of {len(runs)}, {r.file}")
+            for n, r in enumerate(runs)
+        ]
+        return HandsInTurn(
+            takes,
+            rig,
+            f"the hand plays the {len(runs)} runs of campaign {self.model.name!r} in turn, one from each EN 1",
+        )
 
 
 def load_campaign(path: Path | str, rig: RigConfig) -> Campaign:

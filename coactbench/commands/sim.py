@@ -35,7 +35,15 @@ def serve(
         None,
         "--protocol",
         metavar="PROTOCOL.yaml",
-        help="The simulated hand plays this protocol's operator script from each EN 1 (default: hands off).",
+        help="The simulated hand plays this protocol's operator script from each EN 1 (a Z-width grid: its points "
+        "in turn; default: hands off).",
+    ),
+    campaign_file: Path | None = typer.Option(
+        None,
+        "--campaign",
+        metavar="CAMPAIGN.yaml",
+        help="The simulated hand plays this calibration campaign's runs in turn, one from each EN 1 (instead of "
+        "--protocol), to practise `calibrate --device serial`.",
     ),
     write_rig: Path | None = typer.Option(
         None,
@@ -85,12 +93,19 @@ def serve(
     from ..protocol import load_protocol
     from ..rig import load_rig
 
+    if protocol_file is not None and campaign_file is not None:
+        raise InputError("give --protocol or --campaign, not both: the hand plays one of them")
     rig = load_rig(rig_file)
-    protocol = load_protocol(protocol_file, rig.config).model if protocol_file is not None else None
     from ..backends import check_seed
 
     emulator_seed = check_seed(rig.config.sim.seed if seed is None else seed)
-    hand_script = None if protocol is None else HandsInTurn(protocol, rig.config, emulator_seed)
+    hand_script = None
+    if protocol_file is not None:
+        hand_script = HandsInTurn.of(load_protocol(protocol_file, rig.config).model, rig.config, emulator_seed)
+    elif campaign_file is not None:
+        from ..calibration.campaign import load_campaign
+
+        hand_script = load_campaign(campaign_file, rig.config).hands(rig.config)
     faults = Faults(
         latency_s=latency_ms / 1000.0,
         drop_rate=drop_rate,

@@ -9,6 +9,8 @@ what is registered, so adding a kind is a new module and one line here.
 from __future__ import annotations
 
 import importlib
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Annotated, Any, Union
 
 from pydantic import Field
@@ -94,32 +96,46 @@ def make_hand(model: Any, rig: Any, seed: int) -> Any:
     return kind_of(model).hand(model, rig, seed)
 
 
-class HandsInTurn:
-    """The emulator's operator, take after take (each EN 1 starts a take): a protocol's hand each take,
-    and a sweep's (Kind.points) its points' hands in their order, as a sweep over serial runs them one
-    after the other, each with its own EN 1; after the last point the first again (the next sweep).
-    A point's hand takes the seed the sweep gives that point (seed + index)."""
+@dataclass(frozen=True)
+class Take:
+    """One take of the emulator's operator (an EN 1 starts it): a protocol's hand, with the seed its run gives it."""
 
-    def __init__(self, model: Any, rig: Any, seed: int):
-        self.model, self.rig, self.seed = model, rig, seed
-        self.points = kind_of(model).points(model) or []
-        self.takes = 0
-        self.playing: str | None = None  # what the latest take plays: the point's label, None for a protocol
+    model: Any
+    seed: int
+    label: str | None = None  # what the take plays, named in the emulator's log (a sweep's point, a campaign's run)
+
+
+class HandsInTurn:
+    """The emulator's operator, take after take: the takes' hands in their order, then the first again.
+
+    `of(model)` plays a protocol's hand at every take, or a sweep's (Kind.points) its points' hands in turn, as
+    a sweep over serial runs them one after the other, each with its own EN 1 (a point's seed: seed + index);
+    a calibration campaign gives its planned runs' (calibration.campaign.Campaign.hands)."""
+
+    def __init__(self, takes: Sequence[Take], rig: Any, what: str):
+        if not takes:
+            raise ValueError("an operator needs at least one take")
+        self.takes, self.rig, self.what = list(takes), rig, what
+        self.taken = 0
+        self.playing: str | None = None  # what the latest take plays (its label)
+
+    @classmethod
+    def of(cls, model: Any, rig: Any, seed: int) -> HandsInTurn:
+        points = kind_of(model).points(model)
+        if not points:
+            return cls([Take(model, seed)], rig, f"the hand plays {model.name!r} from each EN 1")
+        takes = [Take(p.model, seed + p.index, f"point {p.index + 1} of {len(points)}, {p.label}") for p in points]
+        return cls(takes, rig, f"the hand plays the {len(points)} points of {model.name!r} in turn, one from each EN 1")
 
     def __call__(self) -> Any:
-        if not self.points:
-            self.takes += 1
-            return make_hand(self.model, self.rig, self.seed)
-        point = self.points[self.takes % len(self.points)]
-        self.takes += 1
-        self.playing = f"point {point.index + 1} of {len(self.points)}, {point.label}"
-        return make_hand(point.model, self.rig, self.seed + point.index)
+        take = self.takes[self.taken % len(self.takes)]
+        self.taken += 1
+        self.playing = take.label
+        return make_hand(take.model, self.rig, take.seed)
 
     def describe(self) -> str:
         """What the hand plays, for `sim serve`'s banner."""
-        if not self.points:
-            return f"the hand plays {self.model.name!r} from each EN 1"
-        return f"the hand plays the {len(self.points)} points of {self.model.name!r} in turn, one from each EN 1"
+        return self.what
 
 
 def paper_values() -> dict[tuple[str, str], Any]:

@@ -50,3 +50,22 @@ def test_a_missing_protocol_and_an_unknown_result_are_located(tmp_path, paper_ri
         == f"{src}:3: protocols[0].protocol: nowhere.yaml: no such protocol file (paths are relative to the campaign file)"
     )
     assert found[1].startswith(f"{src}:6: protocols[1].limits.dc_gainn: mls has no result called 'dc_gainn'")
+
+
+def test_the_emulators_operator_plays_each_planned_run_with_its_seed(paper_rig):
+    """Campaign.hands: `sim serve --campaign` gives the k-th EN 1 the k-th planned run's hand (its protocol, its seed),
+    as `calibrate --device serial` enables the motor once a run, in the campaign's order."""
+    from coactbench.kinds import make_hand
+
+    campaign = load_campaign(REPO / "calibrations" / "paper-usm.yaml", paper_rig.config)
+    planned = campaign.planned_runs()
+    hands = campaign.hands(paper_rig.config)
+    assert hands.describe() == "the hand plays the 15 runs of campaign 'paper-usm' in turn, one from each EN 1"
+    for n, run in enumerate([*planned, planned[0]]):
+        hand = hands()
+        want = make_hand(campaign.protocols[run.entry].model, paper_rig.config, run.seed)
+        assert type(hand) is type(want) and vars(hand) == vars(want)  # the same script, drawn from the same seed
+        assert hands.playing == f"run {n % len(planned) + 1} of 15, {run.file}"
+    # the step and MLS runs keep the link off the hand; free space, the sweep and the wall are played by it
+    attached = [make_hand(campaign.protocols[r.entry].model, paper_rig.config, r.seed).link_attached for r in planned]
+    assert attached == [False] * 6 + [True] * 9

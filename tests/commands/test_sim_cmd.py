@@ -134,3 +134,27 @@ def test_a_bad_protocol_or_rig_file_is_an_input_error(tmp_path, capsys):
     assert "missing.yaml" in capsys.readouterr().err
     assert main(["sim", "serve", "--write-rig", str(tmp_path / "no" / "such" / "dir.yaml")]) == 2
     assert "is not a file in an existing folder" in capsys.readouterr().err
+
+
+def test_serve_plays_a_campaigns_runs_and_refuses_a_protocol_beside_it(tmp_path, capsys):
+    campaign = str(REPO / "calibrations" / "paper-usm.yaml")
+    assert main(["sim", "serve", "--campaign", campaign, "--protocol", str(REPO / "protocols" / "wall.yaml")]) == 2
+    assert (
+        capsys.readouterr().err.strip() == "error: give --protocol or --campaign, not both: the hand plays one of them"
+    )
+    assert main(["sim", "serve", "--campaign", str(tmp_path / "missing.yaml")]) == 2
+    assert "missing.yaml" in capsys.readouterr().err
+    rig_path = tmp_path / "emulator-rig.yaml"
+    proc = start_serve(tmp_path, "--write-rig", str(rig_path), "--campaign", campaign, "-q")
+    try:
+        wait_for_file(rig_path, proc)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert any(
+        line.startswith("serving (the hand plays the 15 runs of campaign 'paper-usm' in turn, one from each EN 1;")
+        for line in out.splitlines()
+    ), out

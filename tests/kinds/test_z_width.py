@@ -279,7 +279,7 @@ def test_the_emulators_hands_play_a_sweeps_points_in_turn(paper_rig):
     emulator's operator plays point k's hand (its grip, its wall) at the k-th take, then the first again."""
     model = load_protocol(EXAMPLE, paper_rig.config).model
     points = kinds.get("z_width").points(model)
-    hands = kinds.HandsInTurn(model, paper_rig.config, seed=7)
+    hands = kinds.HandsInTurn.of(model, paper_rig.config, seed=7)
     assert hands.describe() == f"the hand plays the {len(points)} points of 'z-width' in turn, one from each EN 1"
     for point in [*points, points[0]]:
         hand = hands()
@@ -292,6 +292,6 @@ def test_the_emulators_hands_play_a_sweeps_points_in_turn(paper_rig):
     assert {model.grips[p.model.point.grip].mass_kg for p in points} == {0.1, 0.3}
     # a protocol that is no sweep: its own hand every take, nothing more to say
     wall = load_protocol(REPO / "protocols" / "wall.yaml", paper_rig.config).model
-    one = kinds.HandsInTurn(wall, paper_rig.config, seed=7)
-    assert type(one()) is type(one()) and one.takes == 2 and one.playing is None
+    one = kinds.HandsInTurn.of(wall, paper_rig.config, seed=7)
+    assert type(one()) is type(one()) and one.taken == 2 and one.playing is None
     assert one.describe() == "the hand plays 'wall-10deg' from each EN 1"

@@ -35,7 +35,7 @@ def make_emulator():
 
     def make(rig_config, protocol=None, watchdog_ms: float = TEST_WATCHDOG_MS, **faults) -> Emulator:
         seed = rig_config.sim.seed  # the emulator's physics seed; the hand's too, as on the simulated rig
-        hand_script = None if protocol is None else HandsInTurn(protocol, rig_config, seed)
+        hand_script = None if protocol is None else HandsInTurn.of(protocol, rig_config, seed)
         emu = Emulator(rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms).start()
         made.append(emu)
         emu.self_test()
