@@ -30,12 +30,15 @@ def emulator(paper_config):
 @pytest.fixture
 def make_emulator():
     """A factory: make_emulator(rig_config, protocol=None, watchdog_ms=TEST_WATCHDOG_MS, **faults)
-    -> a started, self-tested, armed Emulator whose hand plays the protocol's operator script."""
+    -> a started, self-tested, armed Emulator whose hand plays the protocol's operator script (`protocol` may
+    also be the operator itself, a kinds.HandsInTurn: a campaign's)."""
     made: list[Emulator] = []
 
     def make(rig_config, protocol=None, watchdog_ms: float = TEST_WATCHDOG_MS, **faults) -> Emulator:
         seed = rig_config.sim.seed  # the emulator's physics seed; the hand's too, as on the simulated rig
-        hand_script = None if protocol is None else HandsInTurn.of(protocol, rig_config, seed)
+        hand_script = protocol if protocol is None or isinstance(protocol, HandsInTurn) else None
+        if protocol is not None and hand_script is None:
+            hand_script = HandsInTurn.of(protocol, rig_config, seed)
         emu = Emulator(rig_config, hand_script, faults=Faults(**faults), watchdog_ms=watchdog_ms).start()
         made.append(emu)
         emu.self_test()

@@ -38,3 +38,23 @@ def write_test_rig(emu: Emulator, path: Path, timeout_s: float = TEST_TIMEOUT_S,
         data["connection"][device]["timeout_s"] = timeout_s
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
+
+
+def write_practice_campaign(folder: Path) -> Path:
+    """A three-run calibration campaign to practise over the emulator: a short step twice (the link off the hand),
+    then a short wall at +4 deg pressed by it (with operator instructions); its file."""
+    (folder / "step.yaml").write_text(
+        "kind: step\nname: step-short\ncommand_hz: 100\nsample_hz: 200\nsettle_s: 0.1\namplitudes_deg: [1]\n"
+        "hold_s: 0.2\nreturn_to_zero: true\noperator:\n  instructions: Take the link off.\n"
+    )
+    (folder / "wall.yaml").write_text(
+        "kind: virtual_wall\nname: wall-short\ncommand_hz: 100\nsample_hz: 200\nsettle_s: 0.1\nwall_deg: 4\n"
+        "operator:\n  instructions: Push the link into the wall.\n  approach_speed_deg_s: 4\n"
+        "  force_ramp_n_per_s: 5\n  max_force_n: 3\n  hold_s: 0.2\n"
+    )
+    path = folder / "practice.yaml"
+    path.write_text(
+        "name: practice\ndecision_rule: simple\nprotocols:\n  - {protocol: step.yaml, repeats: 2}\n"
+        "  - {protocol: wall.yaml, repeats: 1}\n"
+    )
+    return path

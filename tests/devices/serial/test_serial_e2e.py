@@ -34,7 +34,7 @@ from coactbench.rig import load_rig
 from coactbench.runner import run_protocol
 from coactbench.storage import read_run
 
-from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, TWO_GRIPS, write_test_rig
+from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, TWO_GRIPS, write_practice_campaign, write_test_rig
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -435,13 +435,14 @@ def test_the_operator_is_told_what_to_do(make_emulator, tmp_path):
 
 
 def _until_prompt(proc, seen: bytes = b"", timeout_s: float = 30.0) -> bytes:
-    """stderr read until it shows a "Press Enter" prompt past `seen` (or the process ends, or the time is up)."""
+    """stderr read until it shows a prompt past `seen` ("Press Enter to ...", calibrate's "press Enter to ..."), or
+    the process ends, or the time is up."""
     import select
     import time
 
     start = len(seen)
     deadline = time.monotonic() + timeout_s
-    while b"Press Enter" not in seen[start:] and time.monotonic() < deadline and proc.poll() is None:
+    while b"ress Enter to " not in seen[start:] and time.monotonic() < deadline and proc.poll() is None:
         if select.select([proc.stderr], [], [], 0.2)[0]:
             seen += os.read(proc.stderr.fileno(), 4096)
     return seen
@@ -522,6 +523,60 @@ def test_at_a_terminal_a_sweep_asks_before_each_point_and_says_what_changed(make
     )
     assert sorted(p.name for p in folder.glob("*.h5")) == ["p000_K0p5_B3_light.h5"]
     assert read_run(folder / "p000_K0p5_B3_light.h5").status == "complete" and emu.received["EN 1"] == 1
+
+
+@pytest.mark.realtime
+def test_a_campaign_practised_on_the_emulator_stops_at_a_prompt_and_resumes_to_its_calibration(make_emulator, tmp_path):
+    """The technician's practice of step 9 over `sim serve --campaign`: at a terminal `calibrate` asks before each
+    protocol (not before a repeat); a Ctrl-C at the wall's prompt keeps the two step runs, and `--resume` runs the
+    wall (the emulator's next take is the wall's hand) and writes the calibration."""
+    import subprocess
+
+    from coactbench.calibration.campaign import load_campaign
+
+    rig = load_rig("paper-usm-linear")
+    campaign = write_practice_campaign(tmp_path)
+    emu = make_emulator(rig.config, load_campaign(campaign, rig.config).hands(rig.config))
+    rig_path = write_test_rig(emu, tmp_path / "emulator-rig.yaml")
+    out = tmp_path / "runs"
+    master, slave = __import__("pty").openpty()
+    cli = [sys.executable, "-m", "coactbench.cli", "calibrate"]
+    proc = subprocess.Popen(
+        [*cli, str(campaign), "--rig", str(rig_path), "--device", "serial", "--out", str(out), "--operator", "ana"],
+        cwd=tmp_path,
+        stdin=slave,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    os.close(slave)
+    try:
+        first = _until_prompt(proc).decode()
+        assert "operator: Take the link off." in first, first
+        assert "01-step-short-r1.h5: press Enter to start (Ctrl-C stops; resume later)" in first, first
+        assert emu.received["EN 1"] == 0
+        os.write(master, b"\n")
+        second = _until_prompt(proc, first.encode(), timeout_s=60).decode()[len(first) :]
+        assert "01-step-short-r2.h5: press Enter" not in second  # a repeat starts at once
+        assert "operator: Push the link into the wall." in second and "02-wall-short-r1.h5: press Enter" in second
+        assert emu.received["EN 1"] == 2
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=30)
+    finally:
+        os.close(master)
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    (folder,) = out.iterdir()
+    assert stderr.decode().strip().splitlines()[-1] == (
+        f"error: stopped before 02-wall-short-r1.h5; resume with `coactbench calibrate --resume {folder}`"
+    )
+    assert sorted(p.name for p in folder.glob("*.h5")) == ["01-step-short-r1.h5", "01-step-short-r2.h5"]
+    assert not (folder / "calibration.json").exists()
+    resumed = subprocess.run([*cli, "--resume", str(folder), "-q"], cwd=tmp_path, capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    assert (folder / "calibration.json").is_file() and emu.received["EN 1"] == 3
+    assert np.max(read_run(folder / "01-step-short-r1.h5").samples["link"]) == 0.0  # the step's link stayed off
+    assert np.max(read_run(folder / "02-wall-short-r1.h5").samples["link"]) > 3.5  # the wall's was pressed to it
 
 
 def test_ctrl_c_at_the_prompt_cancels_and_writes_nothing(make_emulator, tmp_path):

@@ -22,7 +22,7 @@ from coactbench.errors import DeviceError
 from coactbench.protocol import protocol_from_text
 from coactbench.rig import load_rig
 
-from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, TWO_GRIPS
+from .helpers import TEST_TIMEOUT_S, TEST_WATCHDOG_MS, TWO_GRIPS, write_practice_campaign
 
 WATCHDOG_UNDER_TEST_MS = 200.0  # short enough to wait for, long enough that the host's next P is in time
 
@@ -285,45 +285,25 @@ def test_a_sweeps_points_are_played_one_from_each_enable(paper_config, make_emul
     ]
 
 
-STEP = """\
-kind: step
-name: step-short
-command_hz: 100
-sample_hz: 200
-settle_s: 0.1
-amplitudes_deg: [1]
-hold_s: 0.2
-return_to_zero: true
-"""
-
-
 def test_a_campaigns_runs_are_played_one_from_each_enable(paper_config, make_emulator, tmp_path):
     """`sim serve --campaign`: `calibrate --device serial` enables the motor once a run, so the k-th take plays the
     k-th planned run's protocol: the step with the link off the hand, the wall pressed by it."""
     from coactbench.calibration.campaign import load_campaign
 
-    (tmp_path / "step.yaml").write_text(STEP)
-    (tmp_path / "wall.yaml").write_text(WALL)
-    (tmp_path / "practice.yaml").write_text(
-        "name: practice\nprotocols:\n  - {protocol: step.yaml, repeats: 2}\n  - {protocol: wall.yaml, repeats: 1}\n"
-    )
-    hands = load_campaign(tmp_path / "practice.yaml", paper_config).hands(paper_config)
-    emu = Emulator(paper_config, hands, watchdog_ms=TEST_WATCHDOG_MS).start()
-    try:
-        usm = CoactUsm(emu.usm_port, 921600, TEST_TIMEOUT_S)
-        attached = []
-        for _ in range(3):
-            usm.enable()
-            attached.append(emu.world.hand.link_attached)
-            usm.disable()
-        usm.close()
-    finally:
-        emu.stop()
+    hands = load_campaign(write_practice_campaign(tmp_path), paper_config).hands(paper_config)
+    emu = make_emulator(paper_config, hands)
+    usm = CoactUsm(emu.usm_port, 921600, TEST_TIMEOUT_S)
+    attached = []
+    for _ in range(3):
+        usm.enable()
+        attached.append(emu.world.hand.link_attached)
+        usm.disable()
+    usm.close()
     assert attached == [False, False, True]
     assert [e.message.split("script: ")[1] for e in emu.events("EN 1")] == [
         "run 1 of 3, 01-step-short-r1.h5)",
         "run 2 of 3, 01-step-short-r2.h5)",
-        "run 3 of 3, 02-wall-take-r1.h5)",
+        "run 3 of 3, 02-wall-short-r1.h5)",
     ]
 
 
