@@ -530,7 +530,7 @@ def test_a_campaign_practised_on_the_emulator_stops_at_a_prompt_and_resumes_to_i
     """The technician's practice of step 9 over `sim serve --campaign`: at a terminal `calibrate` asks before each
     protocol (not before a repeat); a Ctrl-C at the wall's prompt keeps the two step runs, and `--resume` runs the
     wall (the emulator's next take is the wall's hand) and writes the calibration."""
-    import subprocess
+    import pty
 
     from coactbench.calibration.campaign import load_campaign
 
@@ -539,7 +539,7 @@ def test_a_campaign_practised_on_the_emulator_stops_at_a_prompt_and_resumes_to_i
     emu = make_emulator(rig.config, load_campaign(campaign, rig.config).hands(rig.config))
     rig_path = write_test_rig(emu, tmp_path / "emulator-rig.yaml")
     out = tmp_path / "runs"
-    master, slave = __import__("pty").openpty()
+    master, slave = pty.openpty()
     cli = [sys.executable, "-m", "coactbench.cli", "calibrate"]
     proc = subprocess.Popen(
         [*cli, str(campaign), "--rig", str(rig_path), "--device", "serial", "--out", str(out), "--operator", "ana"],
