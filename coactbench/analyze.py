@@ -15,6 +15,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import __version__, kinds
 from .errors import InputError
 from .kinds.base import Result
@@ -177,8 +179,13 @@ def analyze_run(run: RunData, allow_modified: bool = False, *, verified: Verifie
     integrity = verified.warning if verified is not None else verify_samples(run, allow_modified)
     rig = run_rig(run)
     protocol = run_protocol_model(run, rig)
-    analyzed = kinds.kind_of(protocol).analyze(run, protocol, rig)
+    kind = kinds.kind_of(protocol)
+    analyzed = kind.analyze(run, protocol, rig)
     warnings = ([integrity] if integrity else []) + list(analyzed.warnings)
+    if kind.excitation:
+        pushed = _link_pushed(run, rig)
+        if pushed:
+            warnings.append(pushed)
     drift = run.attrs.get("tare_drift_n")
     if isinstance(drift, (int, float)) and abs(drift) > rig.calibration.tare_drift_limit_n:
         warnings.append(
@@ -200,6 +207,44 @@ def analyze_run(run: RunData, allow_modified: bool = False, *, verified: Verifie
         analyzed.notes,
         rig_state(rig),
         complete=run.status == "complete",
+    )
+
+
+_GAP_BLOCK_ROWS = 1 << 20  # link and constraint read a block at a time: a long run is never read whole for this
+LINK_STILL_COUNTS = 3  # an excitation run's link this many of its encoder's counts from where it started has moved
+
+
+def _link_pushed(run: RunData, rig: RigConfig) -> str | None:
+    """A warning when something moved the link into the constraint during a run whose kind drives the constraint
+    on its own (step, MLS, multisine: the operator takes the link off, or holds it clear). Then the response is
+    not the USM's alone. A link taken off stays where it was while the constraint moves past it, which is no
+    contact; a contact counts where the link is also away from its start. None when there is none, or no link
+    was recorded (an imported log: NaN, which is never a contact)."""
+    from .analysis.contact import contact_intervals_in_blocks
+
+    try:
+        link, constraint = run.column("link"), run.column("constraint")
+    except KeyError:
+        return None
+    if run.n == 0:
+        return None
+    start = float(link[0:1][0])
+    still_deg = LINK_STILL_COUNTS * rig.link_encoder.resolution_deg
+
+    def gaps():
+        for a in range(0, run.n, _GAP_BLOCK_ROWS):
+            here = np.asarray(link[a : a + _GAP_BLOCK_ROWS], dtype=float)
+            gap = here - np.asarray(constraint[a : a + _GAP_BLOCK_ROWS], dtype=float)
+            yield np.where(np.abs(here - start) > still_deg, gap, 0.0)
+
+    pushed = contact_intervals_in_blocks(gaps(), rig.geometry.max_clearance_deg, rig.link_encoder.resolution_deg)
+    if not pushed:
+        return None
+    first_s = float(run.column("t")[pushed[0][0] : pushed[0][0] + 1][0])
+    return (
+        f"the link was moved into the constraint {len(pushed)} time(s) during the run (first at {first_s:.3f} s): "
+        f"this kind drives the constraint with the link off the hand or held clear, so there the response is not "
+        f"the USM's alone"
     )
 
 

@@ -513,3 +513,39 @@ def test_a_few_light_runs_are_analysed_here_whatever_jobs_says(example_run, tmp_
     assert main(["analyze", "--jobs", "2"]) == 0
     capsys.readouterr()
     assert asked == [1, 2]
+
+
+def test_a_step_run_whose_link_met_the_constraint_is_flagged_and_a_clear_one_is_not(tmp_path, paper_rig):
+    """The step drives the constraint with the link off the hand. Run on the simulated rig with the wall's
+    hand on the link instead (what a step over an emulator serving the wall's protocol gets), the link is
+    pushed into the constraint and the analysis says when; the same step with the link off says nothing."""
+    from coactbench.analysis.contact import contact_intervals
+    from coactbench.analyze import analyze_run
+    from coactbench.devices.sim.devices import build_sim_rig
+    from coactbench.kinds import make_hand
+    from coactbench.runner import run_protocol
+
+    step = load_protocol(PROTOCOLS_DIR / "step.yaml", paper_rig.config)
+    wall = load_protocol(PROTOCOLS_DIR / "wall.yaml", paper_rig.config).model
+    pushed, clear = tmp_path / "pushed.h5", tmp_path / "clear.h5"
+    for path, hand in (
+        (pushed, make_hand(wall, paper_rig.config, 0)),
+        (clear, make_hand(step.model, paper_rig.config, 0)),
+    ):
+        run_protocol(step, paper_rig, build_sim_rig(paper_rig.config, hand, 0), path, seed=0)
+    s = read_run(pushed).samples
+    gap = s["link"] - s["constraint"]
+    moved = np.abs(s["link"] - s["link"][0]) > 3 * paper_rig.config.link_encoder.resolution_deg
+    cfg = paper_rig.config
+    want = contact_intervals(np.where(moved, gap, 0.0), cfg.geometry.max_clearance_deg, cfg.link_encoder.resolution_deg)
+    assert want and s["link"].max() > 2.0  # the hand did push the link into the constraint
+    warned = [w for w in analyze_run(read_run(pushed)).warnings if w.startswith("the link was moved into")]
+    assert warned == [
+        f"the link was moved into the constraint {len(want)} time(s) during the run (first at "
+        f"{s['t'][want[0][0]]:.3f} s): this kind drives the constraint with the link off the hand or held clear, "
+        "so there the response is not the USM's alone"
+    ]
+    # the link taken off: the constraint moves past it (a gap beyond the clearance), which is no contact
+    c = read_run(clear).samples
+    assert np.max(np.abs(c["link"] - c["constraint"])) > 5 * cfg.geometry.max_clearance_deg
+    assert not any("moved into the constraint" in w for w in analyze_run(read_run(clear)).warnings)
