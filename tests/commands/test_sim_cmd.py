@@ -42,6 +42,16 @@ def wait_for_file(path: Path, proc: subprocess.Popen, timeout_s: float = 20.0) -
         time.sleep(0.05)
 
 
+def ctrl_c(proc: subprocess.Popen) -> tuple[str, str]:
+    """Stop a serving emulator as its user does (SIGINT); its (stdout, stderr). It is killed if it does not stop."""
+    try:
+        proc.send_signal(signal.SIGINT)
+        return proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 def test_serve_writes_a_rig_file_on_its_ptys_and_stops_cleanly_on_ctrl_c(tmp_path):
     rig_path = tmp_path / "emulator-rig.yaml"
     proc = start_serve(tmp_path, "--write-rig", str(rig_path), "--protocol", str(REPO / "protocols" / "wall.yaml"))
@@ -56,11 +66,8 @@ def test_serve_writes_a_rig_file_on_its_ptys_and_stops_cleanly_on_ctrl_c(tmp_pat
         # test's new pty already (the kernel reuses the numbers), so the path alone says nothing
         ours = os.open(usm_port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         time.sleep(0.2)
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        out, err = ctrl_c(proc)
     assert proc.returncode == 0, err
     assert err == ""
     lines = out.splitlines()
@@ -146,13 +153,8 @@ def test_serve_plays_a_campaigns_runs_and_refuses_a_protocol_beside_it(tmp_path,
     assert "missing.yaml" in capsys.readouterr().err
     rig_path = tmp_path / "emulator-rig.yaml"
     proc = start_serve(tmp_path, "--write-rig", str(rig_path), "--campaign", campaign, "-q")
-    try:
-        wait_for_file(rig_path, proc)
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    wait_for_file(rig_path, proc)
+    out, err = ctrl_c(proc)
     assert proc.returncode == 0, err
     assert any(
         line.startswith("serving (the hand plays the 15 runs of campaign 'paper-usm' in turn, one from each EN 1;")

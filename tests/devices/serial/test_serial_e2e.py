@@ -448,39 +448,36 @@ def _until_prompt(proc, seen: bytes = b"", timeout_s: float = 30.0) -> bytes:
     return seen
 
 
+def _at_a_terminal(args: list[str], cwd: Path) -> tuple[subprocess.Popen, int]:
+    """`coactbench ARGS` started with a pseudo-terminal as stdin, as a technician starts it: (process, pty master)."""
+    import pty
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "coactbench.cli", *args],
+        cwd=cwd,
+        stdin=slave,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    os.close(slave)
+    return proc, master
+
+
 @contextlib.contextmanager
 def _run_at_a_terminal(make_emulator, tmp_path: Path, text: str = STEP_WITH_INSTRUCTIONS, sweep: bool = False):
     """The step run (or `text`'s) started with a pseudo-terminal as stdin, as a technician starts it.
 
     Yields (emulator, process, pty master fd, what stderr showed up to the prompt, run file: a sweep's folder).
     """
-    import pty
-
     protocol_path = tmp_path / "protocol.yaml"
     protocol_path.write_text(text)
     emu, rig_path = serve(make_emulator, tmp_path, protocol_path)
     out = tmp_path / ("sweeps" if sweep else "at-terminal.h5")
-    master, slave = pty.openpty()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "coactbench.cli",
-            "run",
-            str(protocol_path),
-            "--rig",
-            str(rig_path),
-            "--device",
-            "serial",
-            "--out" if sweep else "-o",
-            str(out),
-        ],
-        cwd=tmp_path,
-        stdin=slave,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+    proc, master = _at_a_terminal(
+        ["run", str(protocol_path), "--rig", str(rig_path), "--device", "serial", "--out" if sweep else "-o", str(out)],
+        tmp_path,
     )
-    os.close(slave)
     try:
         yield emu, proc, master, _until_prompt(proc).decode(), out
     finally:
@@ -530,8 +527,6 @@ def test_a_campaign_practised_on_the_emulator_stops_at_a_prompt_and_resumes_to_i
     """The technician's practice of step 9 over `sim serve --campaign`: at a terminal `calibrate` asks before each
     protocol (not before a repeat); a Ctrl-C at the wall's prompt keeps the two step runs, and `--resume` runs the
     wall (the emulator's next take is the wall's hand) and writes the calibration."""
-    import pty
-
     from coactbench.calibration.campaign import load_campaign
 
     rig = load_rig("paper-usm-linear")
@@ -539,16 +534,21 @@ def test_a_campaign_practised_on_the_emulator_stops_at_a_prompt_and_resumes_to_i
     emu = make_emulator(rig.config, load_campaign(campaign, rig.config).hands(rig.config))
     rig_path = write_test_rig(emu, tmp_path / "emulator-rig.yaml")
     out = tmp_path / "runs"
-    master, slave = pty.openpty()
-    cli = [sys.executable, "-m", "coactbench.cli", "calibrate"]
-    proc = subprocess.Popen(
-        [*cli, str(campaign), "--rig", str(rig_path), "--device", "serial", "--out", str(out), "--operator", "ana"],
-        cwd=tmp_path,
-        stdin=slave,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+    proc, master = _at_a_terminal(
+        [
+            "calibrate",
+            str(campaign),
+            "--rig",
+            str(rig_path),
+            "--device",
+            "serial",
+            "--out",
+            str(out),
+            "--operator",
+            "ana",
+        ],
+        tmp_path,
     )
-    os.close(slave)
     try:
         first = _until_prompt(proc).decode()
         assert "operator: Take the link off." in first, first
@@ -572,7 +572,12 @@ def test_a_campaign_practised_on_the_emulator_stops_at_a_prompt_and_resumes_to_i
     )
     assert sorted(p.name for p in folder.glob("*.h5")) == ["01-step-short-r1.h5", "01-step-short-r2.h5"]
     assert not (folder / "calibration.json").exists()
-    resumed = subprocess.run([*cli, "--resume", str(folder), "-q"], cwd=tmp_path, capture_output=True, text=True)
+    resumed = subprocess.run(
+        [sys.executable, "-m", "coactbench.cli", "calibrate", "--resume", str(folder), "-q"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
     assert resumed.returncode == 0, resumed.stderr
     assert (folder / "calibration.json").is_file() and emu.received["EN 1"] == 3
     assert np.max(read_run(folder / "01-step-short-r1.h5").samples["link"]) == 0.0  # the step's link stayed off

@@ -265,19 +265,23 @@ def test_each_enable_starts_a_take_of_the_operator_script(paper_config, make_emu
     usm.close()
 
 
+def three_takes(emu: Emulator) -> list:
+    """The emulator's hand at each of three takes (EN 1, then EN 0)."""
+    usm = CoactUsm(emu.usm_port, 921600, TEST_TIMEOUT_S)
+    hands = []
+    for _ in range(3):
+        usm.enable()
+        hands.append(emu.world.hand)
+        usm.disable()
+    usm.close()
+    return hands
+
+
 def test_a_sweeps_points_are_played_one_from_each_enable(paper_config, make_emulator):
     """Over serial a z_width grid runs its points one after the other, each from its own EN 1: the emulator's hand
     plays point k at the k-th take (its grip), then the first again, and its log says which."""
-    grid = protocol_from_text(TWO_GRIPS, paper_config).model
-    emu = make_emulator(paper_config, grid)
-    usm = CoactUsm(emu.usm_port, 921600, TEST_TIMEOUT_S)
-    masses = []
-    for _ in range(3):
-        usm.enable()
-        masses.append(emu.world.hand.mass_kg)
-        usm.disable()
-    usm.close()
-    assert masses == [0.1, 0.3, 0.1]  # light, firm, light
+    emu = make_emulator(paper_config, protocol_from_text(TWO_GRIPS, paper_config).model)
+    assert [hand.mass_kg for hand in three_takes(emu)] == [0.1, 0.3, 0.1]  # light, firm, light
     assert [e.message for e in emu.events("EN 1")] == [
         "EN 1: motor enabled (take 1 of the operator script: point 1 of 2, p000_K0p5_B3_light)",
         "EN 1: motor enabled (take 2 of the operator script: point 2 of 2, p001_K0p5_B3_firm)",
@@ -290,16 +294,10 @@ def test_a_campaigns_runs_are_played_one_from_each_enable(paper_config, make_emu
     k-th planned run's protocol: the step with the link off the hand, the wall pressed by it."""
     from coactbench.calibration.campaign import load_campaign
 
-    hands = load_campaign(write_practice_campaign(tmp_path), paper_config).hands(paper_config)
-    emu = make_emulator(paper_config, hands)
-    usm = CoactUsm(emu.usm_port, 921600, TEST_TIMEOUT_S)
-    attached = []
-    for _ in range(3):
-        usm.enable()
-        attached.append(emu.world.hand.link_attached)
-        usm.disable()
-    usm.close()
-    assert attached == [False, False, True]
+    emu = make_emulator(
+        paper_config, load_campaign(write_practice_campaign(tmp_path), paper_config).hands(paper_config)
+    )
+    assert [hand.link_attached for hand in three_takes(emu)] == [False, False, True]
     assert [e.message.split("script: ")[1] for e in emu.events("EN 1")] == [
         "run 1 of 3, 01-step-short-r1.h5)",
         "run 2 of 3, 01-step-short-r2.h5)",
