@@ -259,7 +259,7 @@ def _run_sweep(
     from ..sweep import SweepProgress, run_sweep
 
     n = len(loaded.kind.points(loaded.model) or [])
-    before: dict = {}  # the last point's values: what the operator must change comes first
+    before: dict = {}  # the previous point's values, to say what changed (the grip is the operator's to change)
 
     def prompt(point, total: int) -> bool:
         if quiet or not sys.stdin.isatty():
@@ -267,7 +267,7 @@ def _run_sweep(
         values = ", ".join(f"{k} {v}" for k, v in point.values.items())
         err.print(f"point {point.index + 1}/{total}: {point.label} ({values})", markup=False)
         changed = [f"{k} {before[k]} to {v}" for k, v in point.values.items() if k in before and before[k] != v]
-        if changed:  # e.g. the grip, which is the operator's to change
+        if changed:
             err.print(f"changed since the last point: {', '.join(changed)}", markup=False)
         before.update(point.values)
         if loaded.model.operator.instructions:
