@@ -251,3 +251,56 @@ def test_a_long_run_within_the_cap_is_accepted(rig):
         example = load_protocol(EXAMPLES / f"{name}.yaml", rig)
         # each kind's arithmetic is its schedule's
         assert example.kind.duration_s(example.model) == pytest.approx(example.schedule.duration_s), name
+
+
+JUMP = "the setpoint jump {jump} deg, more than the following-error limit {limit} deg (safety.max_following_error_deg)"
+
+
+def test_a_setpoint_jump_past_the_following_error_limit_is_refused_where_it_is(rig):
+    """The supervisor stops a run whose constraint is further than max_following_error_deg (15 deg on the built-in
+    rig) from its setpoint, and at a jump the constraint starts the whole jump behind: refused before anything
+    moves, at the amplitude that makes it."""
+    step = "kind: step\nname: s\nhold_s: 0.3\n"
+    (problem,) = _problems(step + "amplitudes_deg: [8, 20]\n", rig)
+    assert problem.startswith(
+        "p.yaml:4: amplitudes_deg[1]: the step from 0 to 20 deg makes " + JUMP.format(jump=20, limit=15)
+    )
+    # without the return to zero a step starts from the one before: 10 to -10 is a jump of 20
+    (problem,) = _problems(step + "return_to_zero: false\namplitudes_deg: [10, -10]\n", rig)
+    assert problem.startswith("p.yaml:5: amplitudes_deg[1]: the step from 10 to -10 deg makes ")
+    # the protocol's own, tighter limit counts
+    (problem,) = _problems(step + "amplitudes_deg: [4]\nsafety: {max_following_error_deg: 3}\n", rig)
+    assert problem.startswith("p.yaml:4: amplitudes_deg[0]: ") and JUMP.format(jump=4, limit=3) in problem
+    # an MLS switches from -A to +A
+    mls = "kind: mls\nname: m\nshift_period_s: 0.02\nbits: 9\nperiods: 2\n"
+    problems = _problems(mls + "amplitude_deg: 8\n", rig)
+    assert [p for p in problems if "following-error" in p] == [
+        "p.yaml:6: amplitude_deg: switching between +/-8 deg makes "
+        + JUMP.format(jump=16, limit=15)
+        + ": the constraint starts that far behind, so the run would stop there"
+    ]
+    assert protocol_from_text(step + "amplitudes_deg: [8, 15]\n", rig)  # at the limit: allowed
+
+
+def test_a_step_under_the_following_error_limit_runs_and_one_past_it_stops_at_the_jump(tmp_path, rig):
+    """What the refusal saves: run on the simulated rig with the protocol's check bypassed, a 20 deg step stops
+    at its first sample with the supervisor's following-error trip; a 14 deg step completes."""
+    from coactbench.backends import open_devices
+    from coactbench.kinds.step import Step
+    from coactbench.rig import load_rig as load
+    from coactbench.runner import run_protocol
+    from coactbench.storage import read_run
+
+    built_in = load()
+    for amplitude, status in ((14, "complete"), (20, "aborted")):
+        text = f"kind: step\nname: s\nhold_s: 0.3\namplitudes_deg: [{amplitude}]\n"
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(Step, "physics", lambda self, model, rig, at: ([], []))
+            loaded = protocol_from_text(text, built_in.config)
+        path = tmp_path / f"step-{amplitude}.h5"
+        run_protocol(loaded, built_in, open_devices("sim", built_in, loaded.model, 0), path, seed=0)
+        run = read_run(path)
+        assert run.status == status, run.attrs.get("status_reason")
+        if status == "aborted":
+            assert run.attrs["status_reason"].startswith("limit: following error 20")
+            assert run.samples["t"][-1] == pytest.approx(0.2, abs=0.002)  # at the jump, after the 0.2 s settle

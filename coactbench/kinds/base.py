@@ -129,6 +129,21 @@ class CommonProtocol(StrictModel):
         return seconds * self.command_hz
 
 
+def jump_problem(model: CommonProtocol, rig: RigConfig, jump_deg: float, what: str) -> str | None:
+    """Why a setpoint jump of jump_deg would stop the run at once, or None: the supervisor stops a run whose
+    constraint is further than the following-error limit from its setpoint (the protocol's, where it is
+    tighter, else the rig's), and at a jump the constraint starts the whole jump behind."""
+    limit = rig.safety.max_following_error_deg
+    if model.safety.max_following_error_deg is not None:
+        limit = min(limit, model.safety.max_following_error_deg)
+    if jump_deg <= limit:
+        return None
+    return (
+        f"{what} makes the setpoint jump {jump_deg:g} deg, more than the following-error limit {limit:g} deg "
+        f"(safety.max_following_error_deg): the constraint starts that far behind, so the run would stop there"
+    )
+
+
 def whole_commands_problem(model: CommonProtocol, seconds: float) -> str | None:
     """Why a duration does not fit the command loop (the schedule changes only on command ticks), or None."""
     n = model.commands_in(seconds)

@@ -13,7 +13,18 @@ from pydantic import Field, model_validator
 
 from ..yamlio import StrictModel
 from . import register
-from .base import Analyzed, CommonProtocol, Kind, PaperValue, Result, ResultSpec, Schedule, Segment, settle_segment
+from .base import (
+    Analyzed,
+    CommonProtocol,
+    Kind,
+    PaperValue,
+    Result,
+    ResultSpec,
+    Schedule,
+    Segment,
+    jump_problem,
+    settle_segment,
+)
 
 # T(s) of the paper's Eq. 3: e^(-0.007 s) (179.2 s + 41386) / (s^2 + 240.4 s + 43170)
 PAPER_TF: dict[str, Any] = {"num": [179.2, 41386.0], "den": [1.0, 240.4, 43170.0], "delay_s": 0.007}
@@ -182,6 +193,9 @@ class Mls(Kind):
                     f"{model.amplitude_deg:g} deg exceeds the link range +/-{rig.geometry.link_range_deg:g} deg",
                 )
             )
+        jump = jump_problem(model, rig, 2 * model.amplitude_deg, f"switching between +/-{model.amplitude_deg:g} deg")
+        if jump:
+            errors.append(at(("amplitude_deg",), jump))
         return errors, warnings
 
     def schedule(self, model: MlsProtocol) -> Schedule:

@@ -19,6 +19,7 @@ from .base import (
     ResultSpec,
     Schedule,
     Segment,
+    jump_problem,
     settle_segment,
     whole_commands_problem,
 )
@@ -109,6 +110,12 @@ class Step(Kind):
                         f"{a:g} deg is outside the link range +/-{rig.geometry.link_range_deg:g} deg",
                     )
                 )
+        previous = 0.0  # the settle holds 0
+        for i, a in enumerate(model.amplitudes_deg):
+            jump = jump_problem(model, rig, abs(a - previous), f"the step from {previous:g} to {a:g} deg")
+            if jump:
+                errors.append(at(("amplitudes_deg", i), jump))
+            previous = 0.0 if model.return_to_zero else a
         problem = whole_commands_problem(model, model.hold_s)
         if problem:
             errors.append(at(("hold_s",), problem))

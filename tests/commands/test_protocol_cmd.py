@@ -74,7 +74,10 @@ CASES: dict[str, tuple[str, list[tuple[int, str, str]]]] = {
     "limit_unknown_result.yaml": ("builtin", [(6, "limits.stifness_n_per_mm", "has no result called")]),
     "sweep_stop_below_start.yaml": ("builtin", [(7, "amplitudes_deg.stop", "below start (40)")]),
     "sweep_too_fast.yaml": ("builtin", [(5, "frequency_hz", "above the rig's 720 deg/s")]),
-    "step_amplitude_outside_range.yaml": ("builtin", [(6, "amplitudes_deg[1]", "outside the link range")]),
+    "step_amplitude_outside_range.yaml": (
+        "builtin",
+        [(6, "amplitudes_deg[1]", "outside the link range"), (6, "amplitudes_deg[1]", "following-error limit 15 deg")],
+    ),
     "step_zero_amplitude.yaml": ("builtin", [(4, "amplitudes_deg", "moves nothing")]),
     "free_target_outside_clearance.yaml": ("builtin", [(5, "target_clearance_deg", "not inside the max clearance")]),
     "several_problems.yaml": (
@@ -122,9 +125,9 @@ def test_validate_reports_each_problem_with_line_and_field(name, capsys, fast_ri
     assert captured.out == ""
     found = _problems(captured.err, path)
     assert sorted((line, field) for line, field, _ in found) == sorted((line, field) for line, field, _ in expected)
-    for line, field, words in expected:
-        what = next(w for ln, f, w in found if (ln, f) == (line, field))
-        assert words in what, f"{name}:{line}: {field}: {what!r} does not say {words!r}"
+    for line, field, words in expected:  # one field may have several problems: each is said by one of them
+        said = [w for ln, f, w in found if (ln, f) == (line, field)]
+        assert any(words in w for w in said), f"{name}:{line}: {field}: {said!r} do not say {words!r}"
 
 
 def test_console_script_prints_no_traceback(fast_rig):
