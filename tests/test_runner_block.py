@@ -139,14 +139,20 @@ def test_a_block_of_rows_writes_what_its_rows_one_by_one_write(tmp_path, stamps)
         np.testing.assert_array_equal(b[name], a[name], err_msg=name)
 
 
-def test_a_limit_inside_several_periods_stepped_at_once_stops_both_loops_at_the_same_tick(tmp_path, builtin_rig):
+def test_a_limit_inside_several_periods_stepped_at_once_stops_both_loops_at_the_same_tick(
+    tmp_path, builtin_rig, monkeypatch
+):
     """step plays its schedule: the block loop takes OPEN_LOOP_PERIODS command periods at once
     (run_periods); a limit inside the block's sixth period stops both loops at the same tick."""
+    from coactbench.kinds import step
     from coactbench.runner import OPEN_LOOP_PERIODS
 
     doc = yaml.safe_load((PROTOCOLS / "step.yaml").read_text())
     doc["hold_s"] = 0.33  # the steps fall inside a block of ten periods, not at its first tick
     doc.setdefault("safety", {})["max_following_error_deg"] = 5.0  # the 8 deg step trips it
+    # the protocol's check refuses that jump before anything moves (kinds.base.jump_problem); without it, the
+    # supervisor, which judges every tick whatever the protocol said, stops the run at the jump
+    monkeypatch.setattr(step, "jump_problem", lambda *args: None)
     tick, block = _run_both(tmp_path, builtin_rig, yaml.safe_dump(doc), "step-limit")
     assert tick[0].status == "aborted" and "following error" in tick[0].reason
     spc = 10
