@@ -226,9 +226,7 @@ def _link_pushed(run: RunData, rig: RigConfig) -> str | None:
         link, constraint = run.column("link"), run.column("constraint")
     except KeyError:
         return None
-    if run.n == 0:
-        return None
-    start = float(link[0:1][0])
+    start = float(link[0])  # analyze_run has refused a run of fewer than 10 samples
     still_deg = LINK_STILL_COUNTS * rig.link_encoder.resolution_deg
 
     def gaps():
@@ -240,7 +238,7 @@ def _link_pushed(run: RunData, rig: RigConfig) -> str | None:
     pushed = contact_intervals_in_blocks(gaps(), rig.geometry.max_clearance_deg, rig.link_encoder.resolution_deg)
     if not pushed:
         return None
-    first_s = float(run.column("t")[pushed[0][0] : pushed[0][0] + 1][0])
+    first_s = float(run.column("t")[pushed[0][0]])
     return (
         f"the link was moved into the constraint {len(pushed)} time(s) during the run (first at {first_s:.3f} s): "
         f"this kind drives the constraint with the link off the hand or held clear, so there the response is not "

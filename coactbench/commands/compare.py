@@ -72,7 +72,7 @@ def _num(value, digits: int = 6) -> str:
 def _render(rows, records) -> None:
     kinds = {row.kind for row in rows}
     one_kind = len(kinds) == 1  # then named once, in the title, and the results by name alone
-    title = ("{}: ".format(*kinds) if one_kind else "") + "compared with 1: " + str(records[0].path)
+    title = (f"{next(iter(kinds))}: " if one_kind else "") + "compared with 1: " + str(records[0].path)
     table = Table(title=title, title_justify="left")
     table.add_column("result", no_wrap=True)
     for i in range(len(records)):  # a number too wide for its column wraps, never cut short
